@@ -1,0 +1,157 @@
+"""Two integrators over the one right-hand side in :mod:`envs.physics.model`.
+
+* :func:`step` / :func:`advance`: the fast fixed-step kernel. Semi-implicit (symplectic)
+  Euler for every degree of freedom, with a linearly implicit velocity update where the
+  model is stiff: per wheel the 2x2 block (xdot_in, phidot_in) through the creep-force slope
+  dF/du, the regularised friction torques and the curve resistance; per gear, magnet section
+  and car string a scalar update through their friction slopes. Each needs one 2x2 or scalar
+  division, so ~1 ms steps stay stable through lock-up and down to a standstill.
+* :func:`reference_segment`: `scipy.integrate.solve_ivp` (Radau, tight tolerances) on
+  :func:`envs.physics.model.rhs`, for validation.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .model import (
+    A_F, A_KC, A_KF, A_KG, A_KMW, A_KW, A_KXM, A_PNC, IM, ILAM, IPG, IPW, IX, IXC, IXM, IXW,
+    NA, NQ, NS, evaluate, rhs,
+)
+from .params import P_I_g, P_I_w1, P_I_w2, P_I_zv, P_M_max, P_inv_R, P_m_c, P_m_m, P_m_w, P_r, P_v_stop
+
+
+@nb.njit(cache=True)
+def step(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray, h: float,
+         acc: np.ndarray, act: np.ndarray, aux: np.ndarray) -> float:
+    """Advance `s` in place by one step `h`; returns the non-conservative work of the step (J)."""
+    evaluate(s, Mcmd, mag, p, acc, act, aux)
+    r = p[P_r]
+    m_w = p[P_m_w]
+    # explicit velocity update for all, then overwrite the stiff ones
+    for j in range(NQ):
+        s[NQ + j] += h * acc[j]
+    for k in range(4):
+        I_w = p[P_I_w1] if k % 2 == 0 else p[P_I_w2]
+        kF = aux[A_KF + k]
+        a11 = m_w + h * (kF + aux[A_KW + k])
+        a12 = -h * kF * r
+        a22 = I_w + h * (r * r * kF + aux[A_KMW + k])
+        b1 = h * m_w * acc[IXW + k]
+        b2 = h * I_w * acc[IPW + k]
+        det = a11 * a22 - a12 * a12
+        dv = (b1 * a22 - a12 * b2) / det
+        dom = (a11 * b2 - a12 * b1) / det
+        s[NQ + IXW + k] = s[NQ + IXW + k] - h * acc[IXW + k] + dv
+        s[NQ + IPW + k] = s[NQ + IPW + k] - h * acc[IPW + k] + dom
+    for i in range(2):
+        I_g = p[P_I_g]
+        s[NQ + IPG + i] += -h * acc[IPG + i] + h * I_g * acc[IPG + i] / (I_g + h * aux[A_KG + i])
+    m_m = p[P_m_m]
+    for k in range(4):
+        s[NQ + IXM + k] += -h * acc[IXM + k] + h * m_m * acc[IXM + k] / (m_m + h * aux[A_KXM + k])
+    m_c = p[P_m_c] + p[P_I_zv] * p[P_inv_R] ** 2
+    if m_c > 0.0:
+        s[NQ + IXC] += -h * acc[IXC] + h * m_c * acc[IXC] / (m_c + h * aux[A_KC])
+    for j in range(NQ):
+        s[j] += h * s[NQ + j]
+    for i in range(2):
+        s[IM + i] = min(max(s[IM + i] + h * act[i], 0.0), p[P_M_max])
+    for k in range(4):
+        s[ILAM + k] = min(max(s[ILAM + k] + h * act[2 + k], 0.0), 1.0)
+    return h * aux[A_PNC]
+
+
+@nb.njit(cache=True)
+def advance(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray, h: float,
+            n: int, work: np.ndarray, peak: np.ndarray) -> float:
+    """Take up to `n` steps; stop early when the train stops.
+
+    Returns the time taken (s): `n h`, or the interpolated moment the body speed fell
+    below v_stop (the state is then interpolated to that moment). `work[0]` accumulates
+    the non-conservative work; `peak[k]` the largest braking force seen on wheel k.
+    """
+    acc = np.empty(NQ)
+    act = np.empty(6)
+    aux = np.empty(NA)
+    prev = np.empty(NS)
+    v_stop = p[P_v_stop]
+    for j in range(n):
+        prev[:] = s
+        work[0] += step(s, Mcmd, mag, p, h, acc, act, aux)
+        for k in range(4):
+            if aux[A_F + k] > peak[k]:
+                peak[k] = aux[A_F + k]
+        v1 = s[NQ + IX]
+        if v1 < v_stop:
+            v0 = prev[NQ + IX]
+            frac = (v0 - v_stop) / (v0 - v1) if v0 > v1 else 1.0
+            frac = min(max(frac, 0.0), 1.0)
+            for m in range(NS):
+                s[m] = prev[m] + frac * (s[m] - prev[m])
+            return (j + frac) * h
+    return n * h
+
+
+@nb.njit(cache=True, parallel=True)
+def advance_batch(S: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, P: np.ndarray, h: float,
+                  n: int, work: np.ndarray, peak: np.ndarray, active: np.ndarray,
+                  t_taken: np.ndarray) -> None:
+    """`advance` for many trains at once (rows of S, Mcmd, mag, P, work, peak); skips inactive rows."""
+    for b in nb.prange(S.shape[0]):
+        if active[b]:
+            t_taken[b] = advance(S[b], Mcmd[b], mag[b], P[b], h, n, work[b], peak[b])
+        else:
+            t_taken[b] = 0.0
+
+
+def reference_segment(s0: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
+                      t_span: float, rtol: float = 1e-8, atol: float = 1e-9,
+                      method: str = "Radau", stop_event: bool = True):
+    """Integrate one zero-order-hold segment with solve_ivp on the augmented state [s, work].
+
+    Returns (state at the end, work in the segment, time taken, stopped?, solve_ivp result).
+    The magnet contact (a step in the forces) ends a sub-segment exactly where lam reaches 1.
+    """
+    Mcmd = np.asarray(Mcmd, dtype=float)
+    mag = np.asarray(mag, dtype=float)
+    s = np.array(s0, dtype=float)
+    t_done, work = 0.0, 0.0
+    v_stop = p[P_v_stop]
+    from .params import P_t_low
+
+    def f(_t, y):
+        out = rhs(y[:NS], Mcmd, mag, p)
+        return out
+
+    def stopped(_t, y):
+        return y[NQ + IX] - v_stop
+
+    stopped.terminal = True
+    stopped.direction = -1
+    sol = None
+    while t_done < t_span - 1e-12:
+        # split at the first magnet contact inside the segment
+        t_next = t_span - t_done
+        for k in range(4):
+            lam = s[ILAM + k]
+            if mag[k] > 0.0 and lam < 1.0:
+                t_next = min(t_next, (1.0 - lam) * p[P_t_low])
+        y0 = np.concatenate([s, [0.0]])
+        sol = solve_ivp(f, (0.0, t_next), y0, method=method, rtol=rtol, atol=atol,
+                        events=stopped if stop_event else None)
+        if not sol.success:
+            raise RuntimeError(f"reference integration failed: {sol.message}")
+        y = sol.y[:, -1]
+        s = y[:NS].copy()
+        s[ILAM:ILAM + 4] = np.clip(s[ILAM:ILAM + 4], 0.0, 1.0)
+        for k in range(4):  # snap the section that just landed
+            if mag[k] > 0.0 and s[ILAM + k] > 1.0 - 1e-9:
+                s[ILAM + k] = 1.0
+        work += y[NS]
+        t_done += sol.t[-1]
+        if stop_event and sol.status == 1:
+            return s, work, t_done, True, sol
+    return s, work, t_done, False, sol

@@ -1,0 +1,180 @@
+"""Braking scenarios: validated configs merged over defaults (highway-env style).
+
+A scenario fixes the train and the track (trailing mass, slope, rail condition, initial
+speed, curve radius, whether the magnetic device is fitted) and, for fixed-program runs
+such as the paper's, a constant torque command and magnet command.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Mapping
+
+import numpy as np
+
+from .physics.params import RAIL_CONDITIONS, SLOPE_RANGE_PERMILLE, Adhesion, TrainParams, validate
+
+BRAKING_PATH_LIMIT_M = 40.0  # mine safety standard: freight trains stop within 40 m
+
+DEFAULT_CONFIG: dict[str, Any] = {
+    "mass_t": 58.0,  # trailing car-string mass, t (the locomotive's 10.2 t come on top)
+    "slope_permille": 35.0,  # downhill gradient, per mille, 0..50
+    "rail": "dirty",  # rail condition name, or a dict of Adhesion fields
+    "speed_m_s": 3.0,  # initial speed, m/s
+    "curve_radius_m": math.inf,  # m; inf = straight track
+    "device_available": True,  # the magnetic rail device is fitted
+    "torque_nm": 1147.0,  # fixed-program braking torque per wheel, N m
+    "magnet": False,  # fixed program: lower the magnet sections at t = 0
+}
+
+SPEED_RANGE_M_S = (0.1, 10.0)
+MASS_RANGE_T = (0.0, 500.0)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One validated braking scenario; build with :func:`make_scenario`."""
+
+    name: str
+    mass_t: float
+    slope_permille: float
+    rail: str | tuple[tuple[str, float], ...]
+    speed_m_s: float
+    curve_radius_m: float
+    device_available: bool
+    torque_nm: float
+    magnet: bool
+
+    def adhesion(self) -> Adhesion:
+        if isinstance(self.rail, str):
+            return RAIL_CONDITIONS[self.rail]
+        return Adhesion(**dict(self.rail))
+
+    def params(self, base: TrainParams | None = None) -> TrainParams:
+        """The full model parameters of this scenario."""
+        base = base or TrainParams()
+        p = base.replace(
+            track={"slope_permille": self.slope_permille, "curve_radius_m": self.curve_radius_m},
+            cars={"mass_kg": self.mass_t * 1000.0},
+        )
+        from dataclasses import replace as dc_replace
+
+        p = dc_replace(p, adhesion=self.adhesion())
+        validate(p)
+        return p
+
+    def config(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("name")
+        if not isinstance(self.rail, str):
+            d["rail"] = dict(self.rail)
+        return d
+
+
+def _number(key: str, value: Any, lo: float, hi: float, allow_inf: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"scenario field {key!r} must be a number, got {value!r}")
+    v = float(value)
+    if math.isnan(v) or (math.isinf(v) and not allow_inf):
+        raise ValueError(f"scenario field {key!r} must be finite, got {value!r}")
+    if not (lo <= v <= hi) and not (allow_inf and math.isinf(v) and v > 0):
+        raise ValueError(f"scenario field {key!r}={value!r} is outside [{lo}, {hi}]")
+    return v
+
+
+def _rail(value: Any) -> str | tuple[tuple[str, float], ...]:
+    if isinstance(value, str):
+        if value not in RAIL_CONDITIONS:
+            raise ValueError(f"unknown rail condition {value!r}; known: {sorted(RAIL_CONDITIONS)}")
+        return value
+    if isinstance(value, Adhesion):
+        value = asdict(value)
+    if isinstance(value, Mapping):
+        known = {f.name for f in fields(Adhesion)}
+        bad = set(value) - known
+        if bad:
+            raise ValueError(f"unknown adhesion field(s) {sorted(bad)}; known: {sorted(known)}")
+        ad = Adhesion(**{k: float(v) for k, v in value.items()})
+        validate(TrainParams(adhesion=ad))
+        return tuple(sorted((k, float(v)) for k, v in value.items()))
+    raise TypeError(f"rail must be a condition name or a dict of adhesion parameters, got {value!r}")
+
+
+def validate_config(config: Mapping[str, Any]) -> dict[str, Any]:
+    """Check every field of a (partial) scenario config; returns the normalised values."""
+    out: dict[str, Any] = {}
+    for key, value in config.items():
+        if key not in DEFAULT_CONFIG:
+            raise ValueError(f"unknown scenario field {key!r}; known: {sorted(DEFAULT_CONFIG)}")
+        if key == "mass_t":
+            out[key] = _number(key, value, *MASS_RANGE_T)
+        elif key == "slope_permille":
+            out[key] = _number(key, value, *SLOPE_RANGE_PERMILLE)
+        elif key == "speed_m_s":
+            out[key] = _number(key, value, *SPEED_RANGE_M_S)
+        elif key == "curve_radius_m":
+            out[key] = _number(key, value, 40.0, 1e6, allow_inf=True)
+        elif key == "torque_nm":
+            out[key] = _number(key, value, 0.0, 1e5)
+        elif key == "rail":
+            out[key] = _rail(value)
+        elif key in ("device_available", "magnet"):
+            if not isinstance(value, (bool, np.bool_)):
+                raise TypeError(f"scenario field {key!r} must be a bool, got {value!r}")
+            out[key] = bool(value)
+    return out
+
+
+NAMED_SCENARIOS: dict[str, dict[str, Any]] = {
+    # The paper's stage 1: 58 t of cars (+ the 10.2 t locomotive), 35 per mille, 3 m/s,
+    # dirty rails, motor braking with the torque rising to 1147 N m per wheel.
+    "paper-stage1": {"mass_t": 58.0, "slope_permille": 35.0, "rail": "dirty", "speed_m_s": 3.0,
+                     "torque_nm": 1147.0, "magnet": False},
+    # Stage 2: the same with the magnetic rail device lowered at t = 0.
+    "paper-stage2": {"mass_t": 58.0, "slope_permille": 35.0, "rail": "dirty", "speed_m_s": 3.0,
+                     "torque_nm": 1147.0, "magnet": True},
+}
+SLOPE_SET = tuple(range(0, 55, 5))  # the named set "slopes": 0, 5, ..., 50 per mille
+_SLOPE_RE = re.compile(r"^slope-(\d+(?:\.\d+)?)$")
+
+
+def scenario_names() -> list[str]:
+    return sorted(NAMED_SCENARIOS) + [f"slope-{s}" for s in SLOPE_SET]
+
+
+def make_scenario(name_or_config: str | Mapping[str, Any] | Scenario | None = None,
+                  **overrides: Any) -> Scenario:
+    """A named scenario (``paper-stage1``, ``paper-stage2``, ``slope-<permille>``) or a
+    config dict, merged over :data:`DEFAULT_CONFIG`, then `overrides`; every field validated."""
+    if isinstance(name_or_config, Scenario):
+        base, name = name_or_config.config(), name_or_config.name
+    elif name_or_config is None:
+        base, name = {}, "custom"
+    elif isinstance(name_or_config, str):
+        name = name_or_config
+        if name in NAMED_SCENARIOS:
+            base = dict(NAMED_SCENARIOS[name])
+        elif (m := _SLOPE_RE.match(name)) is not None:
+            base = {"slope_permille": float(m.group(1))}
+        else:
+            raise ValueError(f"unknown scenario {name!r}; known: {scenario_names()}")
+    elif isinstance(name_or_config, Mapping):
+        base, name = dict(name_or_config), "custom"
+    else:
+        raise TypeError(f"scenario must be a name, a dict or a Scenario, got {name_or_config!r}")
+    cfg = dict(DEFAULT_CONFIG)
+    cfg.update(validate_config(DEFAULT_CONFIG))
+    cfg.update(validate_config(base))
+    cfg.update(validate_config(overrides))
+    return Scenario(name=name, **cfg)
+
+
+def scenario_set(name: str) -> list[Scenario]:
+    """A named set of scenarios: ``slopes`` (0..50 per mille), or one scenario name."""
+    if name == "slopes":
+        return [make_scenario(f"slope-{s}") for s in SLOPE_SET]
+    if name == "paper":
+        return [make_scenario("paper-stage1"), make_scenario("paper-stage2")]
+    return [make_scenario(name)]
