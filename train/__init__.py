@@ -1,0 +1,1 @@
+"""Commands users run: simulate, train, evaluate, compare, reproduce, mass (thin over the library)."""

@@ -1,0 +1,40 @@
+"""`minebrake simulate`: one braking run of a scenario with a fixed torque program."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from envs.scenarios import make_scenario, scenario_names
+from envs.simulate import simulate
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="simulate one braking run (fixed torque, magnet on/off)")
+    p.add_argument("--scenario", default="paper-stage1", help=f"one of {scenario_names()}")
+    p.add_argument("--mass", type=float, help="trailing car-string mass, t")
+    p.add_argument("--slope", type=float, help="downhill slope, per mille (0..50)")
+    p.add_argument("--rail", help="rail condition: dry, wet, dirty, sanded")
+    p.add_argument("--speed", type=float, help="initial speed, m/s")
+    p.add_argument("--torque", type=float, help="braking torque command per wheel, N m")
+    p.add_argument("--magnet", choices=["on", "off"], help="lower the magnetic rail device")
+    p.add_argument("--t-end", type=float, default=60.0, help="simulated time limit, s")
+    p.add_argument("--integrator", choices=["fast", "reference"], default="fast")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    overrides = {k: v for k, v in {
+        "mass_t": args.mass, "slope_permille": args.slope, "rail": args.rail,
+        "speed_m_s": args.speed, "torque_nm": args.torque,
+        "magnet": None if args.magnet is None else args.magnet == "on",
+    }.items() if v is not None}
+    sc = make_scenario(args.scenario, **overrides)
+    summary = simulate(sc, t_end=args.t_end, integrator=args.integrator).summary()
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for key, value in summary.items():
+            print(f"{key:24s} {value}")
+    return 0
