@@ -149,45 +149,51 @@ def simulate(scenario: Scenario | str | Mapping[str, Any] | None = None,
     n_per_ctrl = max(1, int(round(dt_ctrl / (n_out * h))))
     dt_out_eff = n_out * h
     if controller is None:
-        controller = FixedProgram(sc.torque_nm, sc.magnet and sc.device_available)
+        controller = FixedProgram(sc.torque_nm, sc.magnet)
     s = M.initial_state(p, sc.speed_m_s)
     e0 = M.mechanical_energy(s, p)
     work = np.zeros(1)
     peak = np.zeros(4)
     aux = np.empty(M.NA)
     rows: list[tuple] = []
-    t = 0.0
-    tq, mg = commands(*controller(t, measurements(s, np.zeros(2), np.zeros(4), p)))
 
-    def record(t_now: float) -> None:
-        meas = measurements(s, tq, mg, p, aux)
-        rows.append((t_now, s.copy(), meas["slip"], meas["N"], meas["F"], meas["torque"],
+    def control(t_now: float, tq_prev: np.ndarray, mg_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        tq, mg = commands(*controller(t_now, measurements(s, tq_prev, mg_prev, p, aux)))
+        return tq, (mg if sc.device_available else np.zeros(4))
+
+    def record(t_now: float, state: np.ndarray) -> None:
+        meas = measurements(state, tq, mg, p, aux)
+        rows.append((t_now, state.copy(), meas["slip"], meas["N"], meas["F"], meas["torque"],
                      tq.copy(), meas["Z"], meas["lam"]))
+        np.maximum(peak, meas["F"], out=peak)
 
-    record(0.0)
+    t = 0.0
+    tq, mg = control(t, np.zeros(2), np.zeros(4))
+    record(0.0, s)
     stopped = False
-    stop_time = None
-    k = 0
-    while t < t_end - 1e-9 and not stopped:
-        if k > 0 and k % n_per_ctrl == 0:
-            tq, mg = commands(*controller(t, measurements(s, tq, mg, p, aux)))
-            if not sc.device_available:
-                mg = np.zeros(4)
+    t_ctrl = n_per_ctrl * dt_out_eff
+    while t < t_end - 1e-9 and not stopped and s[M.IX] <= max_distance_m:
         if integrator == "fast":
-            taken = advance(s, tq, mg, p, h, n_out, work, peak)
+            for _ in range(n_per_ctrl):
+                taken = advance(s, tq, mg, p, h, n_out, work, peak)
+                t += taken
+                record(t, s)
+                if taken < dt_out_eff - 1e-12:
+                    stopped = True
+                    break
         else:
-            s, w, taken, stop_flag, _ = reference_segment(s, tq, mg, p, dt_out_eff, rtol, atol)
+            grid = dt_out_eff * np.arange(1, n_per_ctrl + 1)
+            s, w, taken, stopped, samples = reference_segment(
+                s, tq, mg, p, t_ctrl, rtol, atol, t_eval=grid)
             work[0] += w
-            measurements(s, tq, mg, p, aux)
-            peak = np.maximum(peak, aux[M.A_F:M.A_F + 4])
-        t += taken
-        k += 1
-        stopped = taken < dt_out_eff - 1e-12
-        record(t)
-        if stopped:
-            stop_time = t
-        if s[M.IX] > max_distance_m:
-            break
+            for tj, sj in samples:
+                record(t + tj, sj)
+            t += taken
+            if stopped:
+                record(t, s)
+        if not stopped:
+            tq, mg = control(t, tq, mg)
+    stop_time = float(t) if stopped else None
     cols = list(zip(*rows))
     return Trajectory(
         scenario=sc, t=np.array(cols[0]), states=np.array(cols[1]), slip=np.array(cols[2]),

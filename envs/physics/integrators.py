@@ -20,7 +20,7 @@ from .model import (
     A_F, A_KC, A_KF, A_KG, A_KMW, A_KW, A_KXM, A_PNC, IM, ILAM, IPG, IPW, IX, IXC, IXM, IXW,
     NA, NQ, NS, evaluate, rhs,
 )
-from .params import P_I_g, P_I_w1, P_I_w2, P_I_zv, P_M_max, P_inv_R, P_m_c, P_m_m, P_m_w, P_r, P_v_stop
+from .params import P_t_low, P_I_g, P_I_w1, P_I_w2, P_I_zv, P_M_max, P_inv_R, P_m_c, P_m_m, P_m_w, P_r, P_v_stop
 
 
 @nb.njit(cache=True)
@@ -109,49 +109,58 @@ def advance_batch(S: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, P: np.ndarra
 
 def reference_segment(s0: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
                       t_span: float, rtol: float = 1e-8, atol: float = 1e-9,
-                      method: str = "Radau", stop_event: bool = True):
+                      method: str = "Radau", stop_event: bool = True,
+                      t_eval: np.ndarray | None = None):
     """Integrate one zero-order-hold segment with solve_ivp on the augmented state [s, work].
 
-    Returns (state at the end, work in the segment, time taken, stopped?, solve_ivp result).
-    The magnet contact (a step in the forces) ends a sub-segment exactly where lam reaches 1.
+    Returns (state at the end, work in the segment, time taken, stopped?, samples) where
+    samples is a list of (t, state) at the requested `t_eval` times (relative to the segment
+    start) that were reached. The magnet contact, a step in the forces, ends a sub-segment
+    exactly where lam reaches 1, so the solver never steps across it.
     """
     Mcmd = np.asarray(Mcmd, dtype=float)
     mag = np.asarray(mag, dtype=float)
     s = np.array(s0, dtype=float)
     t_done, work = 0.0, 0.0
     v_stop = p[P_v_stop]
-    from .params import P_t_low
+    t_eval = np.array([], dtype=float) if t_eval is None else np.asarray(t_eval, dtype=float)
+    samples: list[tuple[float, np.ndarray]] = []
 
     def f(_t, y):
-        out = rhs(y[:NS], Mcmd, mag, p)
-        return out
+        return rhs(y[:NS], Mcmd, mag, p)
 
     def stopped(_t, y):
         return y[NQ + IX] - v_stop
 
     stopped.terminal = True
     stopped.direction = -1
-    sol = None
     while t_done < t_span - 1e-12:
-        # split at the first magnet contact inside the segment
         t_next = t_span - t_done
         for k in range(4):
             lam = s[ILAM + k]
             if mag[k] > 0.0 and lam < 1.0:
                 t_next = min(t_next, (1.0 - lam) * p[P_t_low])
+        local = t_eval[(t_eval > t_done + 1e-12) & (t_eval <= t_done + t_next + 1e-12)] - t_done
+        local = np.minimum(local, t_next)
         y0 = np.concatenate([s, [0.0]])
         sol = solve_ivp(f, (0.0, t_next), y0, method=method, rtol=rtol, atol=atol,
-                        events=stopped if stop_event else None)
+                        events=stopped if stop_event else None, t_eval=local if local.size else None)
         if not sol.success:
             raise RuntimeError(f"reference integration failed: {sol.message}")
-        y = sol.y[:, -1]
+        if local.size:
+            for j, tj in enumerate(sol.t):
+                samples.append((t_done + tj, sol.y[:NS, j].copy()))
+        y = sol.y_events[0][0] if (stop_event and sol.status == 1) else sol.y[:, -1]
+        t_end_local = sol.t_events[0][0] if (stop_event and sol.status == 1) else t_next
+        if not local.size:
+            y = sol.y[:, -1] if sol.status != 1 else y
         s = y[:NS].copy()
         s[ILAM:ILAM + 4] = np.clip(s[ILAM:ILAM + 4], 0.0, 1.0)
         for k in range(4):  # snap the section that just landed
             if mag[k] > 0.0 and s[ILAM + k] > 1.0 - 1e-9:
                 s[ILAM + k] = 1.0
         work += y[NS]
-        t_done += sol.t[-1]
+        t_done += t_end_local
         if stop_event and sol.status == 1:
-            return s, work, t_done, True, sol
-    return s, work, t_done, False, sol
+            return s, work, t_done, True, samples
+    return s, work, t_done, False, samples

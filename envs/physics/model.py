@@ -384,3 +384,34 @@ def rhs(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray) -> np.n
     out[IM:NS] = act
     out[NS] = aux[A_PNC]
     return out
+
+
+@nb.njit(cache=True)
+def peak_creep_force(p: np.ndarray, Q: float, v: float) -> tuple[float, float]:
+    """The adhesion limit of one wheel: the largest creep force (N) at load Q and speed v,
+    and the slip velocity (m/s) where it occurs (golden-section search on u in (0, v])."""
+    V = math.sqrt(v * v + p[P_v_eps] ** 2)
+    lo, hi = 0.0, max(v, 1e-3)
+    gr = 0.6180339887498949
+    a = hi - gr * (hi - lo)
+    b = lo + gr * (hi - lo)
+    fa = polach(Q, a, V, p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13])[0]
+    fb = polach(Q, b, V, p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13])[0]
+    for _ in range(80):
+        if fa > fb:
+            hi, b, fb = b, a, fa
+            a = hi - gr * (hi - lo)
+            fa = polach(Q, a, V, p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13])[0]
+        else:
+            lo, a, fa = a, b, fb
+            b = lo + gr * (hi - lo)
+            fb = polach(Q, b, V, p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13])[0]
+    u = 0.5 * (lo + hi)
+    return polach(Q, u, V, p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13])[0], u
+
+
+@nb.njit(cache=True)
+def safe_torque(p: np.ndarray, Q: float, v: float) -> float:
+    """Quasi-static largest braking torque per wheel without lock-up (N m): the torque that
+    the adhesion peak balances, less the rolling-resistance moment, r (F_peak - w_x Q)."""
+    return p[P_r] * (peak_creep_force(p, Q, v)[0] - p[P_w_x] * Q)

@@ -1,0 +1,206 @@
+"""The braking simulator against the paper's figures and its own physics (issue 2)."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from envs.physics import model as M
+from envs.physics.integrators import step
+from envs.physics.params import P_C_N13, RAIL_CONDITIONS, TrainParams, pack
+from envs.scenarios import make_scenario
+from envs.simulate import LOCK_SLIP, FixedProgram, simulate
+
+
+@pytest.fixture(scope="module")
+def stage1():
+    return simulate("paper-stage1", t_end=40.0)
+
+
+@pytest.fixture(scope="module")
+def stage2():
+    return simulate("paper-stage2", t_end=40.0)
+
+
+def _settle(p: np.ndarray, magnet: float, seconds: float = 3.0) -> np.ndarray:
+    """Integrate a train standing on the track (speed 0) and return the wheel loads."""
+    s = M.initial_state(p, 0.0)
+    acc, act, aux = np.empty(M.NQ), np.empty(6), np.empty(M.NA)
+    mag = np.full(4, magnet)
+    for _ in range(int(seconds / 1e-3)):
+        step(s, np.zeros(2), mag, p, 1e-3, acc, act, aux)
+    M.evaluate(s, np.zeros(2), mag, p, acc, act, aux)
+    return aux[M.A_N:M.A_N + 4].copy()
+
+
+def test_wheel_load_at_rest_level_track():
+    p = pack(make_scenario("paper-stage1", slope_permille=0.0).params())
+    assert np.allclose(_settle(p, 0.0), 25000.0, rtol=0.005)
+    # lowering the device passes N_F = f_m F_pr tan(gamma) = 4000 N to every wheel
+    assert np.allclose(_settle(p, 1.0), 29000.0, rtol=0.005)
+
+
+def test_polach_law_dirty_rail_matches_paper_forces():
+    ad = RAIL_CONDITIONS["dirty"]
+    p = pack(TrainParams(adhesion=ad))
+    Q, v = 25000.0, 3.0
+    V = math.sqrt(v * v + 0.05**2)
+    u = np.linspace(1e-5, v, 20001)
+    F = np.array([M.polach(Q, ui, V, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, p[P_C_N13])[0] for ui in u])
+    assert F.max() == pytest.approx(4450.0, rel=0.01)  # paper: peak 4450 N
+    assert F[-1] == pytest.approx(1640.0, rel=0.01)  # paper: locked wheel 1640 N
+    assert 0.005 < u[np.argmax(F)] / v < 0.1  # the peak lies at small slip
+    # odd in the slip velocity, and the returned slope is the derivative
+    f_pos, k_pos = M.polach(Q, 0.02, V, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, p[P_C_N13])
+    f_neg, _ = M.polach(Q, -0.02, V, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, p[P_C_N13])
+    assert f_neg == pytest.approx(-f_pos)
+    d = 1e-7
+    fd = (M.polach(Q, 0.02 + d, V, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, p[P_C_N13])[0]
+          - M.polach(Q, 0.02 - d, V, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, p[P_C_N13])[0]) / (2 * d)
+    assert k_pos == pytest.approx(fd, rel=1e-5)
+
+
+def test_rail_conditions_are_ordered():
+    p = pack(TrainParams())
+    peaks = {}
+    for name, ad in RAIL_CONDITIONS.items():
+        u = np.linspace(1e-4, 3.0, 3000)
+        peaks[name] = max(M.polach(25000.0, ui, 3.0, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, p[P_C_N13])[0]
+                          for ui in u)
+    assert peaks["dirty"] < peaks["wet"] < peaks["sanded"] < peaks["dry"]
+
+
+def test_paper_stage1_locks_and_overruns(stage1):
+    s = stage1.summary()
+    assert s["wheel_lock"] and s["max_slip"] > 0.95  # slip reaches 1
+    assert s["peak_braking_force_n"] == pytest.approx(4450.0, rel=0.03)
+    # right after the lock-up (speed still about 3 m/s) the force is the sliding force
+    locked = np.argmax(stage1.slip[:, 0] > 0.95)
+    assert stage1.F[locked + 20, 0] == pytest.approx(1640.0, rel=0.1)
+    assert stage1.F[locked + 20, 0] < 0.45 * s["peak_braking_force_n"]
+    assert not s["stopped"] and s["distance_m"] > 40.0
+    # after the lock the train accelerates (Fig. 3e)
+    assert stage1.v[-1] > stage1.v[locked] + 1.0
+
+
+def test_paper_stage2_no_lock_and_stops_short(stage1, stage2):
+    s = stage2.summary()
+    assert not s["wheel_lock"] and s["max_slip"] < 0.02  # paper: 0.008
+    assert s["max_wheel_load_n"] > 28500.0
+    braking = (stage2.t > 3.0) & (stage2.t < stage2.t[-1] - 1.0)
+    assert np.median(stage2.F[braking, 0]) == pytest.approx(4200.0, rel=0.08)
+    assert s["stopped"] and s["stop_distance_m"] < 40.0
+    assert s["stop_distance_m"] == pytest.approx(30.0, rel=0.15)  # paper: 30 m
+    assert s["stop_distance_m"] < 0.5 * stage1.summary()["distance_m"]
+
+
+def _lock_torque(magnet: bool) -> float:
+    """Largest constant torque per wheel that does not lock a wheel (bisection)."""
+    lo, hi = 800.0, 2000.0
+    for _ in range(12):
+        mid = 0.5 * (lo + hi)
+        tr = simulate(make_scenario("paper-stage1", torque_nm=mid, magnet=magnet), t_end=8.0)
+        if np.max(tr.slip) > LOCK_SLIP:
+            hi = mid
+        else:
+            lo = mid
+    return lo
+
+
+def test_safe_torque_rises_about_15_percent_with_device():
+    p = pack(make_scenario("paper-stage1").params())
+    # quasi-static (Fig. 5): the torque that the adhesion peak balances at 3 m/s
+    q_off, q_on = M.safe_torque(p, 25000.0, 3.0), M.safe_torque(p, 29000.0, 3.0)
+    assert 1000.0 < q_off < 1147.0  # 1147 N m locks the wheel, as in the paper
+    assert q_on / q_off == pytest.approx(1.15, abs=0.02)  # paper: +15 %
+    # simulated: the device's pole friction also decelerates the train, which lets the wheel
+    # and gear inertia carry torque and raises the peak as the speed drops (docs/validation.md)
+    m_off, m_on = _lock_torque(False), _lock_torque(True)
+    assert m_off == pytest.approx(q_off, rel=0.03)
+    assert m_on / m_off > 1.15
+
+
+@pytest.mark.parametrize("name", ["paper-stage1", "paper-stage2"])
+def test_energy_balance(name):
+    tr = simulate(name, t_end=25.0)
+    e0, e1 = tr.energy_j
+    assert abs(tr.work_nc_j) > 1e5
+    assert abs((e1 - e0) - tr.work_nc_j) < 0.01 * abs(tr.work_nc_j)
+
+
+def test_energy_balance_on_a_curve():
+    sc = make_scenario("paper-stage2", curve_radius_m=80.0, slope_permille=20.0)
+    tr = simulate(sc, t_end=25.0)
+    e0, e1 = tr.energy_j
+    assert abs((e1 - e0) - tr.work_nc_j) < 0.01 * abs(tr.work_nc_j)
+    # the curve resistance shortens the stop against straight track
+    assert tr.summary()["stop_distance_m"] < simulate(make_scenario("paper-stage2", slope_permille=20.0)).summary()["stop_distance_m"]
+
+
+def test_fast_integrator_matches_reference():
+    sc = make_scenario("paper-stage2")
+    fast = simulate(sc, t_end=30.0).summary()
+    ref = simulate(sc, t_end=30.0, integrator="reference", rtol=1e-7, atol=1e-8).summary()
+    assert ref["stopped"] and fast["stopped"]
+    assert fast["stop_distance_m"] == pytest.approx(ref["stop_distance_m"], rel=0.005)
+    assert fast["stop_time_s"] == pytest.approx(ref["stop_time_s"], rel=0.01)
+
+
+def test_fast_integrator_matches_reference_through_lockup():
+    sc = make_scenario("paper-stage1", slope_permille=5.0, torque_nm=1500.0)
+    fast = simulate(sc, t_end=20.0)
+    ref = simulate(sc, t_end=20.0, integrator="reference", rtol=1e-7, atol=1e-8)
+    assert fast.summary()["wheel_lock"] and ref.summary()["wheel_lock"]
+    assert fast.summary()["stop_distance_m"] == pytest.approx(ref.summary()["stop_distance_m"], rel=0.005)
+
+
+def test_locked_train_slides_to_a_clean_standstill():
+    # level track, a torque far past adhesion: wheels lock, the train slides to a stop
+    tr = simulate(make_scenario("paper-stage1", slope_permille=0.0, torque_nm=2500.0), t_end=60.0)
+    assert tr.stopped and tr.summary()["wheel_lock"]
+    assert np.all(np.isfinite(tr.states))
+    after_lock = tr.v[np.argmax(tr.slip[:, 0] > 0.95):]
+    assert np.all(np.diff(after_lock) <= 1e-9)  # no chatter, no reversal
+    assert np.min(tr.v) >= 0.0
+
+
+def test_same_inputs_same_trajectory_bit_for_bit():
+    a = simulate("paper-stage2", t_end=10.0)
+    b = simulate("paper-stage2", t_end=10.0)
+    assert np.array_equal(a.states, b.states)
+    code = ("import hashlib; from envs.simulate import simulate; "
+            "print(hashlib.sha256(simulate('paper-stage2', t_end=10.0).states.tobytes()).hexdigest())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == hashlib.sha256(a.states.tobytes()).hexdigest()
+
+
+@pytest.mark.parametrize("override, match", [
+    ({"mass_t": -5.0}, "mass_t"),
+    ({"slope_permille": 60.0}, "slope_permille"),
+    ({"slope_permille": float("nan")}, "slope_permille"),
+    ({"rail": "icy"}, "icy"),
+    ({"torque_nm": float("nan")}, "torque_nm"),
+    ({"speed_m_s": -1.0}, "speed_m_s"),
+    ({"wheels": 6}, "wheels"),
+])
+def test_bad_scenario_input_raises(override, match):
+    with pytest.raises(ValueError, match=match):
+        make_scenario("paper-stage1", **override)
+
+
+def test_bad_names_and_commands_raise():
+    with pytest.raises(ValueError, match="paper-stage9"):
+        make_scenario("paper-stage9")
+    with pytest.raises(ValueError, match="nan"):
+        FixedProgram(float("nan"))
+    with pytest.raises(ValueError, match="nan"):
+        simulate("paper-stage1", controller=lambda t, m: (float("nan"), False), t_end=1.0)
+    with pytest.raises(ValueError, match="slope_permille"):
+        TrainParams().replace(track={"slope_permille": -1.0})
+    with pytest.raises(TypeError, match="mass_t"):
+        make_scenario("paper-stage1", mass_t="heavy")
