@@ -186,7 +186,7 @@ def _score(stopped: np.ndarray, dist: np.ndarray, locked: np.ndarray) -> np.ndar
 
 def best_fixed_torque(scenario: Scenario | str | Mapping[str, Any], magnet: bool,
                       max_torque_nm: float = DEFAULT_MAX_TORQUE_NM, t_end: float = 60.0,
-                      x_max: float = 150.0, tol_nm: float = 2.0) -> FixedSearchResult:
+                      x_max: float = 80.0, tol_nm: float = 2.0) -> FixedSearchResult:
     """The constant torque in [0, max_torque_nm] that stops `scenario` shortest without lock-up.
 
     A grid over the whole range, then finer grids between the largest lock-free torque
@@ -454,7 +454,7 @@ class Oracle(BasePolicy):
 
     privileged = True
 
-    def __init__(self, env: Any = None, *, margin: float = 0.98, slip_cap: float = 0.4,
+    def __init__(self, env: Any = None, *, margin: float = 1.0, slip_cap: float = 0.4,
                  max_torque_nm: float | None = None) -> None:
         super().__init__(env_action_dim(env))
         if not 0.5 <= margin <= 1.0:

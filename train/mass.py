@@ -1,0 +1,354 @@
+"""Train mass allowable for braking, by simulation: bisection over the full model.
+
+`allowable_mass(slope, rail, speed, policy, device=...)` finds the largest trailing car
+mass that `policy` stops within the 40 m braking path without a wheel lock-up (relative
+slip above `envs.simulate.LOCK_SLIP` at any sample). Policies:
+
+* ``"fixed:<Nm>[+magnet]"`` - a constant torque per wheel, run with `envs.simulate`;
+* ``"best-fixed[+magnet]"`` - at *every* trial mass, the constant torque that stops that
+  train shortest without lock-up (the largest lock-free torque, found by bisection);
+* a controller ``callable(t, meas) -> (torque, magnet)`` - run with `envs.simulate`;
+* any object with SB3's ``predict`` (baselines, loaded models), or another name or model
+  path that ``agents.loading.load_policy`` knows (``slip``, ``oracle``, ``train/models/...``)
+  - run as episodes of the MineTrainBraking env with the trial mass as its scenario.
+
+The bisection assumes success is monotone in mass (a heavier train needs more braking); it
+returns a bracket ``[allowable_mass_t, failing_mass_t]`` whose width is below `rel_tol`.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import asdict, dataclass, field
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from envs.physics.params import RAIL_CONDITIONS
+from envs.scenarios import BRAKING_PATH_LIMIT_M, MASS_RANGE_T, Scenario, make_scenario
+from envs.simulate import LOCK_SLIP, FixedProgram, simulate
+
+from .methodology import methodology_variants
+
+#: Torque range of the fixed-torque searches: the env's action range (agents' best-fixed).
+DEFAULT_MAX_TORQUE_NM = 2000.0
+DEFAULT_REL_TOL = 2e-3  # bracket width / mass: +1 % is beyond the bracket, -1 % inside the stopping side
+T_END_S = 120.0  # a run that has not stopped by then fails
+
+_FIXED_RE = re.compile(r"^fixed:(\d+(?:\.\d*)?)(\+magnet)?$")
+_BEST_RE = re.compile(r"^best-fixed(\+magnet)?$")
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """One braking run at one mass."""
+
+    success: bool  # stopped within the 40 m path, no wheel locked
+    stopped: bool
+    distance_m: float
+    wheel_lock: bool
+    max_slip: float
+    torque_nm: float | None = None  # the constant torque used (fixed variants)
+
+
+def _outcome(stopped: bool, distance: float, max_slip: float, torque: float | None = None) -> RunOutcome:
+    lock = bool(max_slip > LOCK_SLIP)
+    ok = bool(stopped and distance <= BRAKING_PATH_LIMIT_M and not lock)
+    return RunOutcome(ok, bool(stopped), float(distance), lock, float(max_slip), torque)
+
+
+def run_fixed(sc: Scenario, torque_nm: float, magnet: bool) -> RunOutcome:
+    """A constant-torque run of `sc` (stopped once past the 40 m limit: it has failed)."""
+    tr = simulate(sc, FixedProgram(torque_nm, magnet and sc.device_available), t_end=T_END_S,
+                  max_distance_m=BRAKING_PATH_LIMIT_M)
+    return _outcome(tr.stopped, float(tr.x[-1]), float(np.max(tr.slip)), float(torque_nm))
+
+
+class Runner:
+    """Runs one scenario (a trial mass) under one policy; `name` labels the results and
+    `evaluations` counts the braking runs made (best-fixed: every torque trial)."""
+
+    name = "policy"
+    evaluations = 0
+
+    def __call__(self, sc: Scenario) -> RunOutcome:
+        raise NotImplementedError
+
+
+class FixedTorqueRunner(Runner):
+    def __init__(self, torque_nm: float, magnet: bool) -> None:
+        t = float(torque_nm)
+        if not math.isfinite(t) or t < 0:
+            raise ValueError(f"fixed torque must be a finite torque >= 0 N m, got {torque_nm!r}")
+        self.torque_nm, self.magnet = t, bool(magnet)
+        self.name = f"fixed:{t:g}" + ("+magnet" if magnet else "")
+
+    def __call__(self, sc: Scenario) -> RunOutcome:
+        self.evaluations += 1
+        return run_fixed(sc, self.torque_nm, self.magnet)
+
+
+class BestFixedRunner(Runner):
+    """Best constant torque, re-searched for each scenario: the largest lock-free torque.
+
+    Without lock-up the stop distance falls as the torque rises, so the shortest lock-free
+    stop is at the lock threshold; it is bracketed (around the last threshold found, which
+    hardly moves with mass) and bisected to `tol_nm`.
+    """
+
+    def __init__(self, magnet: bool, max_torque_nm: float = DEFAULT_MAX_TORQUE_NM,
+                 tol_nm: float = 1.0) -> None:
+        if not (math.isfinite(max_torque_nm) and max_torque_nm > 0):
+            raise ValueError(f"max_torque_nm must be positive, got {max_torque_nm!r}")
+        if not (math.isfinite(tol_nm) and tol_nm > 0):
+            raise ValueError(f"tol_nm must be positive, got {tol_nm!r}")
+        self.magnet, self.max_torque_nm, self.tol_nm = bool(magnet), float(max_torque_nm), float(tol_nm)
+        self.name = "best-fixed" + ("+magnet" if magnet else "")
+        self._hint: float | None = None
+
+    def search(self, sc: Scenario) -> RunOutcome:
+        """The outcome at the best constant torque for `sc`."""
+        runs: dict[float, RunOutcome] = {}
+
+        def run(t: float) -> RunOutcome:
+            if t not in runs:
+                self.evaluations += 1
+                runs[t] = run_fixed(sc, t, self.magnet)
+            return runs[t]
+
+        top = self.max_torque_nm
+        if not run(top).wheel_lock:
+            return run(top)
+        step = 25.0
+        if self._hint is not None:
+            lo, hi = max(self._hint - step, 0.0), min(self._hint + step, top)
+            while lo > 0.0 and run(lo).wheel_lock:
+                lo, step = max(lo - 2 * step, 0.0), 2 * step
+            step = 25.0
+            while hi < top and not run(hi).wheel_lock:
+                hi, step = min(hi + 2 * step, top), 2 * step
+        else:
+            lo, hi = 0.0, top
+        if run(lo).wheel_lock:  # locks even at zero torque: no fixed program can help
+            return run(lo)
+        while hi - lo > self.tol_nm:
+            mid = 0.5 * (lo + hi)
+            if run(mid).wheel_lock:
+                hi = mid
+            else:
+                lo = mid
+        self._hint = lo
+        return run(lo)
+
+    __call__ = search
+
+
+class ControllerRunner(Runner):
+    """A `envs.simulate` controller ``(t, meas) -> (torque, magnet)``."""
+
+    def __init__(self, controller: Callable[[float, Mapping[str, Any]], tuple[Any, Any]],
+                 name: str | None = None) -> None:
+        self.controller = controller
+        self.name = name or getattr(controller, "name", None) or type(controller).__name__
+
+    def __call__(self, sc: Scenario) -> RunOutcome:
+        self.evaluations += 1
+        tr = simulate(sc, self.controller, t_end=T_END_S, max_distance_m=BRAKING_PATH_LIMIT_M)
+        return _outcome(tr.stopped, float(tr.x[-1]), float(np.max(tr.slip)))
+
+
+class EnvRunner(Runner):
+    """Episodes of the MineTrainBraking env under a ``predict`` policy (or a spec loaded
+    with ``agents.loading.load_policy``, bound to this runner's env), deterministic actions."""
+
+    def __init__(self, policy: Any, name: str | None = None, env_kwargs: Mapping[str, Any] | None = None,
+                 seed: int = 0) -> None:
+        self.spec = policy
+        self.env_kwargs = dict(env_kwargs or {})
+        self.seed = int(seed)
+        self.name = name or (policy if isinstance(policy, str) else getattr(policy, "name", type(policy).__name__))
+        self._env = None
+        self._policy = None if isinstance(policy, str) else policy
+
+    def _setup(self, sc: Scenario) -> None:
+        from envs.mine_train_env import MineTrainBrakingEnv
+
+        kwargs = dict(self.env_kwargs)
+        if isinstance(self.spec, str):
+            from agents.loading import load_policy
+
+            kwargs = {**getattr(load_policy, "env_kwargs_for", lambda s: {})(self.spec), **kwargs}
+        self._env = MineTrainBrakingEnv(scenario=sc.config(), **kwargs)
+        if self._policy is None:
+            from agents.loading import load_policy
+
+            self._policy = load_policy(self.spec, env=self._env)
+        elif getattr(self._policy, "privileged", False) and getattr(self._policy, "env", None) is None:
+            self._policy.env = self._env
+
+    def __call__(self, sc: Scenario) -> RunOutcome:
+        if self._env is None:
+            self._setup(sc)
+        self.evaluations += 1
+        env, pol = self._env, self._policy
+        obs, info = env.reset(seed=self.seed, options={"scenario": sc.config()})
+        if hasattr(pol, "reset"):
+            pol.reset()
+        state, start = None, np.ones(1, dtype=bool)
+        max_slip, done = float(info.get("max_slip", 0.0)), False
+        while not done:
+            action, state = pol.predict(obs, state=state, episode_start=start, deterministic=True)
+            start = np.zeros(1, dtype=bool)
+            obs, _, term, trunc, info = env.step(action)
+            max_slip = max(max_slip, float(info.get("max_slip", 0.0)))
+            done = bool(term or trunc)
+        stop = info.get("stop_distance_m")
+        dist = float(stop if stop is not None else info.get("distance_m", math.inf))
+        out = _outcome(stop is not None, dist, max_slip)
+        if bool(info.get("wheel_lock", False)) and not out.wheel_lock:
+            out = RunOutcome(False, out.stopped, dist, True, max_slip)
+        return out
+
+
+def parse_policy(policy: Any, device: bool | None = None) -> tuple[Runner, bool]:
+    """(runner, device fitted) for a policy spec, object or controller.
+
+    The fixed variants fit the device exactly when they use the magnet (``+magnet``);
+    controllers and env policies get ``device`` (default True: they decide on the magnet).
+    """
+    if isinstance(policy, Runner):
+        return policy, True if device is None else bool(device)
+    if isinstance(policy, str):
+        spec = policy.strip()
+        m = _FIXED_RE.match(spec)
+        b = _BEST_RE.match(spec)
+        if m or b:
+            magnet = bool((m or b).group(2 if m else 1))
+            if device is not None and magnet and not device:
+                raise ValueError(f"policy {spec!r} uses the magnet: it needs device=True, got device={device!r}")
+            runner = FixedTorqueRunner(float(m.group(1)), magnet) if m else BestFixedRunner(magnet)
+            return runner, magnet
+        if spec.startswith("fixed") or spec.startswith("best-fixed"):
+            raise ValueError(f"bad policy spec {policy!r}: use fixed:<Nm>[+magnet] or best-fixed[+magnet]")
+        return EnvRunner(spec), True if device is None else bool(device)
+    if hasattr(policy, "predict"):
+        return EnvRunner(policy), True if device is None else bool(device)
+    if callable(policy):
+        return ControllerRunner(policy), True if device is None else bool(device)
+    raise TypeError(f"policy must be a spec string, a controller callable or an object with predict(), got {policy!r}")
+
+
+def label(policy: Any, device: bool | None = None) -> str:
+    """The name results are reported under; env policies without the device get ``[no-device]``."""
+    runner, dev = parse_policy(policy, device)
+    if isinstance(runner, (FixedTorqueRunner, BestFixedRunner)):
+        return runner.name
+    name = policy if isinstance(policy, str) else runner.name
+    return name if dev else f"{name}[no-device]"
+
+
+@dataclass(frozen=True)
+class MassResult:
+    """The allowable mass of one policy on one slope, with its bracket."""
+
+    policy: str
+    slope_permille: float
+    rail: str
+    speed_m_s: float
+    device: bool
+    allowable_mass_t: float  # largest mass found that stops (0 if even mass_min_t fails)
+    failing_mass_t: float | None  # smallest mass found that fails (None: capped at mass_max_t)
+    limit: str | None  # None, "below_min" (nothing stops) or "above_max" (the cap stops)
+    evaluations: int  # braking runs, at all masses (best-fixed: all its torque trials too)
+    stop_distance_m: float | None  # at the allowable mass
+    torque_nm: float | None  # fixed variants: the torque at the allowable mass
+    max_slip: float | None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _rail_name(rail: Any) -> str:
+    if isinstance(rail, str):
+        if rail not in RAIL_CONDITIONS:
+            raise ValueError(f"unknown rail condition {rail!r}; known: {sorted(RAIL_CONDITIONS)}")
+        return rail
+    raise TypeError(f"rail must be a condition name, got {rail!r}")
+
+
+def allowable_mass(slope_permille: float, rail: str = "dirty", speed_m_s: float = 3.0,
+                   policy: Any = "best-fixed", *, device: bool | None = None,
+                   rel_tol: float = DEFAULT_REL_TOL, mass_min_t: float = 0.5,
+                   mass_max_t: float = MASS_RANGE_T[1], guess_t: float | None = None,
+                   curve_radius_m: float = math.inf) -> MassResult:
+    """The largest trailing mass (t) that `policy` stops within 40 m without lock-up.
+
+    Brackets from `guess_t` (default: the methodology's estimate for this variant) by
+    factors of 1.5, then bisects until ``failing - allowable <= rel_tol * allowable``.
+    """
+    rail = _rail_name(rail)
+    if not (isinstance(rel_tol, (int, float)) and 0 < rel_tol < 0.1):
+        raise ValueError(f"rel_tol must be in (0, 0.1), got {rel_tol!r}")
+    if not (0 < mass_min_t < mass_max_t <= MASS_RANGE_T[1]):
+        raise ValueError(f"need 0 < mass_min_t < mass_max_t <= {MASS_RANGE_T[1]}, "
+                         f"got {mass_min_t!r}, {mass_max_t!r}")
+    runner, dev = parse_policy(policy, device)
+    base = make_scenario(None, slope_permille=slope_permille, rail=rail, speed_m_s=speed_m_s,
+                         curve_radius_m=curve_radius_m, device_available=dev, magnet=False)
+    cache: dict[float, RunOutcome] = {}
+    runs_before = runner.evaluations
+
+    def trial(m: float) -> RunOutcome:
+        m = float(m)
+        if m not in cache:
+            cache[m] = runner(make_scenario(base, mass_t=m))
+        return cache[m]
+
+    if guess_t is None:
+        v = methodology_variants(base.slope_permille, rail, base.speed_m_s)
+        guess_t = v["device-full" if dev else "no-device"].allowable_mass_t
+    g = min(max(float(guess_t), mass_min_t), mass_max_t)
+    if trial(g).success:
+        lo, hi = g, None
+        while hi is None:
+            nxt = min(lo * 1.5, mass_max_t)
+            if trial(nxt).success:
+                lo = nxt
+                if lo >= mass_max_t:
+                    break
+            else:
+                hi = nxt
+    else:
+        lo, hi = None, g
+        while lo is None:
+            nxt = max(hi / 1.5, mass_min_t)
+            if not trial(nxt).success:
+                hi = nxt
+                if hi <= mass_min_t:
+                    break
+            else:
+                lo = nxt
+    limit = None
+    if hi is None:
+        limit = "above_max"
+    elif lo is None:
+        limit = "below_min"
+    else:
+        while hi - lo > rel_tol * lo:
+            mid = 0.5 * (lo + hi)
+            if trial(mid).success:
+                lo = mid
+            else:
+                hi = mid
+    best = cache[lo] if lo is not None else None
+    return MassResult(
+        policy=label(policy, device) if not isinstance(policy, Runner) else runner.name,
+        slope_permille=base.slope_permille, rail=rail, speed_m_s=base.speed_m_s, device=dev,
+        allowable_mass_t=float(lo) if lo is not None else 0.0,
+        failing_mass_t=float(hi) if hi is not None else None, limit=limit,
+        evaluations=runner.evaluations - runs_before,
+        stop_distance_m=best.distance_m if best is not None else None,
+        torque_nm=best.torque_nm if best is not None else None,
+        max_slip=best.max_slip if best is not None else None)
