@@ -43,6 +43,21 @@ class BasePolicy:
     def reset(self) -> None:
         """Forget any per-episode memory (called by the evaluation at each env reset)."""
 
+    def bind(self, env: Any) -> "BasePolicy":
+        """Point a privileged policy at the env whose simulator it reads; returns self."""
+        if self.privileged:
+            self.env = env
+        shape = getattr(getattr(env, "action_space", None), "shape", None)
+        if shape in ((2,), (3,)):
+            self.action_dim = int(shape[0])
+        setup = getattr(getattr(env, "unwrapped", env), "setup", None)
+        if hasattr(self, "max_torque_nm") and hasattr(setup, "max_torque_nm"):
+            if getattr(self, "torque_nm", 0.0) > setup.max_torque_nm:
+                raise ValueError(f"{self.name}: torque above the env's max_torque_nm "
+                                 f"{setup.max_torque_nm}")
+            self.max_torque_nm = float(setup.max_torque_nm)
+        return self
+
     def act_batch(self, obs: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 

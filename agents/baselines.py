@@ -49,7 +49,7 @@ def env_setting(env: Any, name: str, default: Any) -> Any:
     if env is None:
         return default
     u = getattr(env, "unwrapped", env)
-    for holder in (u, getattr(u, "config", None)):
+    for holder in (getattr(u, "setup", None), u, getattr(u, "config", None)):
         if holder is None:
             continue
         if isinstance(holder, Mapping) and name in holder:
@@ -478,3 +478,56 @@ class Oracle(BasePolicy):
         torque = self.command_state(np.asarray(sim.state), np.asarray(sim.p))
         return encode(torque[None], np.array([bool(sim.scenario.device_available)]),
                       self.action_dim, self.max_torque_nm)
+
+
+# ---------------------------------------------------------------------------
+# the oracle on the bare kernel: feasibility of a scenario without the env
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class KernelOutcome:
+    stopped: bool
+    distance_m: float
+    max_slip: float
+    time_s: float
+
+    @property
+    def success(self) -> bool:
+        return self.stopped and self.distance_m <= BRAKING_PATH_LIMIT_M and self.max_slip <= LOCK_SLIP
+
+
+def run_oracle_kernel(scenario: Scenario, dt: float = 0.1, t_end: float = 60.0,
+                      margin: float = 1.0, slip_cap: float = 0.4,
+                      max_torque_nm: float = DEFAULT_MAX_TORQUE_NM) -> KernelOutcome:
+    """The oracle (single torque, magnet down if fitted) on the kernel at the env's control
+    step: whether the scenario can be stopped within 40 m without lock-up at all."""
+    p = pack(scenario.params())
+    s = M.initial_state(p, scenario.speed_m_s)
+    oracle = Oracle(margin=margin, slip_cap=slip_cap, max_torque_nm=max_torque_nm)
+    mag = np.full(4, 1.0 if scenario.device_available else 0.0)
+    work, peak = np.zeros(1), np.zeros(4)
+    acc, act, aux = np.empty(M.NQ), np.empty(6), np.empty(M.NA)
+    n_sub = max(1, int(round(dt / 0.01)))
+    t, max_slip = 0.0, 0.0
+    while t < t_end - 1e-9:
+        tq = np.full(2, oracle.command_state(s, p).min())
+        for _ in range(n_sub):
+            taken = advance(s, tq, mag, p, 1e-3, 10, work, peak)
+            t += taken
+            M.evaluate(s, tq, mag, p, acc, act, aux)
+            max_slip = max(max_slip, float(aux[M.A_SLIP:M.A_SLIP + 4].max()))
+            if taken < 0.01 - 1e-12:
+                return KernelOutcome(True, float(s[M.IX]), max_slip, t)
+        if s[M.IX] > 2 * BRAKING_PATH_LIMIT_M:
+            break
+    return KernelOutcome(False, float(s[M.IX]), max_slip, t)
+
+
+_ORACLE_CACHE: dict[tuple, KernelOutcome] = {}
+
+
+def feasible(scenario: Scenario) -> bool:
+    """A scenario is feasible when the oracle stops it within 40 m without lock-up (cached)."""
+    key = tuple(sorted((k, repr(v)) for k, v in scenario.config().items()))
+    if key not in _ORACLE_CACHE:
+        _ORACLE_CACHE[key] = run_oracle_kernel(scenario)
+    return _ORACLE_CACHE[key].success

@@ -12,6 +12,11 @@ import sys
 
 COMMANDS = [
     "train.simulate_cmd",
+    "train.train_cmd",
+    "train.evaluate_cmd",
+    "train.compare_cmd",
+    "train.mass_cmd",
+    "train.reproduce_cmd",
 ]
 
 

@@ -7,6 +7,8 @@ slip above `envs.simulate.LOCK_SLIP` at any sample). Policies:
 * ``"fixed:<Nm>[+magnet]"`` - a constant torque per wheel, run with `envs.simulate`;
 * ``"best-fixed[+magnet]"`` - at *every* trial mass, the constant torque that stops that
   train shortest without lock-up (the largest lock-free torque, found by bisection);
+* ``"+load"`` instead of ``"+magnet"`` - the device lowered with its pole-shoe friction set
+  to zero: only the extra wheel load N_F acts (the gain the paper's methodology counts);
 * a controller ``callable(t, meas) -> (torque, magnet)`` - run with `envs.simulate`;
 * any object with SB3's ``predict`` (baselines, loaded models), or another name or model
   path that ``agents.loading.load_policy`` knows (``slip``, ``oracle``, ``train/models/...``)
@@ -25,7 +27,9 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from envs.physics.params import RAIL_CONDITIONS
+from envs.physics import model as M
+from envs.physics.integrators import advance
+from envs.physics.params import P_F_m, RAIL_CONDITIONS, pack
 from envs.scenarios import BRAKING_PATH_LIMIT_M, MASS_RANGE_T, Scenario, make_scenario
 from envs.simulate import LOCK_SLIP, FixedProgram, simulate
 
@@ -35,9 +39,10 @@ from .methodology import methodology_variants
 DEFAULT_MAX_TORQUE_NM = 2000.0
 DEFAULT_REL_TOL = 2e-3  # bracket width / mass: +1 % is beyond the bracket, -1 % inside the stopping side
 T_END_S = 120.0  # a run that has not stopped by then fails
+DT_OUT_S = 0.05  # slip sampled every 50 ms for the lock-up check (a lock-up persists for seconds)
 
-_FIXED_RE = re.compile(r"^fixed:(\d+(?:\.\d*)?)(\+magnet)?$")
-_BEST_RE = re.compile(r"^best-fixed(\+magnet)?$")
+_FIXED_RE = re.compile(r"^fixed:(\d+(?:\.\d*)?)(\+magnet|\+load)?$")
+_BEST_RE = re.compile(r"^best-fixed(\+magnet|\+load)?$")
 
 
 @dataclass(frozen=True)
@@ -58,11 +63,35 @@ def _outcome(stopped: bool, distance: float, max_slip: float, torque: float | No
     return RunOutcome(ok, bool(stopped), float(distance), lock, float(max_slip), torque)
 
 
-def run_fixed(sc: Scenario, torque_nm: float, magnet: bool) -> RunOutcome:
-    """A constant-torque run of `sc` (stopped once past the 40 m limit: it has failed)."""
-    tr = simulate(sc, FixedProgram(torque_nm, magnet and sc.device_available), t_end=T_END_S,
-                  max_distance_m=BRAKING_PATH_LIMIT_M)
-    return _outcome(tr.stopped, float(tr.x[-1]), float(np.max(tr.slip)), float(torque_nm))
+def run_fixed(sc: Scenario, torque_nm: float, magnet: bool, pole_friction: bool = True) -> RunOutcome:
+    """A constant-torque run of `sc` (stopped once past the 40 m limit: it has failed).
+
+    pole_friction=False: the "load-only" device - the lowered sections add the wheel load
+    N_F but their pole-shoe friction F_m is set to 0 (what the paper's methodology counts).
+    """
+    use_mag = bool(magnet and sc.device_available)
+    if pole_friction or not use_mag:
+        tr = simulate(sc, FixedProgram(torque_nm, use_mag), t_end=T_END_S,
+                      max_distance_m=BRAKING_PATH_LIMIT_M, dt_out=DT_OUT_S)
+        return _outcome(tr.stopped, float(tr.x[-1]), float(np.max(tr.slip)), float(torque_nm))
+    p = pack(sc.params())
+    p[P_F_m] = 0.0
+    s = M.initial_state(p, sc.speed_m_s)
+    tq, mg = np.full(2, float(torque_nm)), np.ones(4)
+    work, peak = np.zeros(1), np.zeros(4)
+    acc, act, aux = np.empty(M.NQ), np.empty(6), np.empty(M.NA)
+    h = sc.params().numerics.dt_s
+    n = max(1, int(round(DT_OUT_S / h)))  # slip sampled as in the simulate() runs
+    t, max_slip, stopped = 0.0, 0.0, False
+    while t < T_END_S and s[M.IX] <= BRAKING_PATH_LIMIT_M:
+        taken = advance(s, tq, mg, p, h, n, work, peak)
+        t += taken
+        M.evaluate(s, tq, mg, p, acc, act, aux)
+        max_slip = max(max_slip, float(np.max(aux[M.A_SLIP:M.A_SLIP + 4])))
+        if taken < n * h - 1e-12:
+            stopped = True
+            break
+    return _outcome(stopped, float(s[M.IX]), max_slip, float(torque_nm))
 
 
 class Runner:
@@ -76,17 +105,21 @@ class Runner:
         raise NotImplementedError
 
 
+def _suffix(magnet: bool, pole_friction: bool) -> str:
+    return ("+magnet" if pole_friction else "+load") if magnet else ""
+
+
 class FixedTorqueRunner(Runner):
-    def __init__(self, torque_nm: float, magnet: bool) -> None:
+    def __init__(self, torque_nm: float, magnet: bool, pole_friction: bool = True) -> None:
         t = float(torque_nm)
         if not math.isfinite(t) or t < 0:
             raise ValueError(f"fixed torque must be a finite torque >= 0 N m, got {torque_nm!r}")
-        self.torque_nm, self.magnet = t, bool(magnet)
-        self.name = f"fixed:{t:g}" + ("+magnet" if magnet else "")
+        self.torque_nm, self.magnet, self.pole_friction = t, bool(magnet), bool(pole_friction)
+        self.name = f"fixed:{t:g}" + _suffix(self.magnet, self.pole_friction)
 
     def __call__(self, sc: Scenario) -> RunOutcome:
         self.evaluations += 1
-        return run_fixed(sc, self.torque_nm, self.magnet)
+        return run_fixed(sc, self.torque_nm, self.magnet, self.pole_friction)
 
 
 class BestFixedRunner(Runner):
@@ -98,13 +131,14 @@ class BestFixedRunner(Runner):
     """
 
     def __init__(self, magnet: bool, max_torque_nm: float = DEFAULT_MAX_TORQUE_NM,
-                 tol_nm: float = 1.0) -> None:
+                 tol_nm: float = 1.0, pole_friction: bool = True) -> None:
         if not (math.isfinite(max_torque_nm) and max_torque_nm > 0):
             raise ValueError(f"max_torque_nm must be positive, got {max_torque_nm!r}")
         if not (math.isfinite(tol_nm) and tol_nm > 0):
             raise ValueError(f"tol_nm must be positive, got {tol_nm!r}")
         self.magnet, self.max_torque_nm, self.tol_nm = bool(magnet), float(max_torque_nm), float(tol_nm)
-        self.name = "best-fixed" + ("+magnet" if magnet else "")
+        self.pole_friction = bool(pole_friction)
+        self.name = "best-fixed" + _suffix(self.magnet, self.pole_friction)
         self._hint: float | None = None
 
     def search(self, sc: Scenario) -> RunOutcome:
@@ -114,18 +148,18 @@ class BestFixedRunner(Runner):
         def run(t: float) -> RunOutcome:
             if t not in runs:
                 self.evaluations += 1
-                runs[t] = run_fixed(sc, t, self.magnet)
+                runs[t] = run_fixed(sc, t, self.magnet, self.pole_friction)
             return runs[t]
 
         top = self.max_torque_nm
         if not run(top).wheel_lock:
             return run(top)
-        step = 25.0
+        step = 4.0
         if self._hint is not None:
             lo, hi = max(self._hint - step, 0.0), min(self._hint + step, top)
             while lo > 0.0 and run(lo).wheel_lock:
                 lo, step = max(lo - 2 * step, 0.0), 2 * step
-            step = 25.0
+            step = 4.0
             while hi < top and not run(hi).wheel_lock:
                 hi, step = min(hi + 2 * step, top), 2 * step
         else:
@@ -154,7 +188,8 @@ class ControllerRunner(Runner):
 
     def __call__(self, sc: Scenario) -> RunOutcome:
         self.evaluations += 1
-        tr = simulate(sc, self.controller, t_end=T_END_S, max_distance_m=BRAKING_PATH_LIMIT_M)
+        tr = simulate(sc, self.controller, t_end=T_END_S, max_distance_m=BRAKING_PATH_LIMIT_M,
+                      dt_out=DT_OUT_S)
         return _outcome(tr.stopped, float(tr.x[-1]), float(np.max(tr.slip)))
 
 
@@ -176,16 +211,20 @@ class EnvRunner(Runner):
 
         kwargs = dict(self.env_kwargs)
         if isinstance(self.spec, str):
-            from agents.loading import load_policy
+            from agents.loading import is_baseline, load_policy
 
-            kwargs = {**getattr(load_policy, "env_kwargs_for", lambda s: {})(self.spec), **kwargs}
-        self._env = MineTrainBrakingEnv(scenario=sc.config(), **kwargs)
-        if self._policy is None:
-            from agents.loading import load_policy
-
-            self._policy = load_policy(self.spec, env=self._env)
-        elif getattr(self._policy, "privileged", False) and getattr(self._policy, "env", None) is None:
-            self._policy.env = self._env
+            if not is_baseline(self.spec):  # a saved model: its env settings first
+                self._policy = load_policy(self.spec)
+                kwargs = {**dict(getattr(self._policy, "env_kwargs", {}) or {}), **kwargs}
+            kwargs.pop("scenario", None)
+            kwargs.pop("randomize", None)
+            self._env = MineTrainBrakingEnv(scenario=sc.config(), **kwargs)
+            if self._policy is None:
+                self._policy = load_policy(self.spec, env=self._env)
+        else:
+            self._env = MineTrainBrakingEnv(scenario=sc.config(), **kwargs)
+            if getattr(self._policy, "privileged", False) and getattr(self._policy, "env", None) is None:
+                self._policy.env = self._env
 
     def __call__(self, sc: Scenario) -> RunOutcome:
         if self._env is None:
@@ -196,8 +235,10 @@ class EnvRunner(Runner):
         if hasattr(pol, "reset"):
             pol.reset()
         state, start = None, np.ones(1, dtype=bool)
-        max_slip, done = float(info.get("max_slip", 0.0)), False
-        while not done:
+        max_slip, done, steps = float(info.get("max_slip", 0.0)), False, 0
+        max_steps = int(round(T_END_S / env.setup.dt))
+        while not done and steps < max_steps:
+            steps += 1
             action, state = pol.predict(obs, state=state, episode_start=start, deterministic=True)
             start = np.zeros(1, dtype=bool)
             obs, _, term, trunc, info = env.step(action)
@@ -224,19 +265,33 @@ def parse_policy(policy: Any, device: bool | None = None) -> tuple[Runner, bool]
         m = _FIXED_RE.match(spec)
         b = _BEST_RE.match(spec)
         if m or b:
-            magnet = bool((m or b).group(2 if m else 1))
+            suffix = (m or b).group(2 if m else 1)
+            magnet, friction = bool(suffix), suffix != "+load"
             if device is not None and magnet and not device:
                 raise ValueError(f"policy {spec!r} uses the magnet: it needs device=True, got device={device!r}")
-            runner = FixedTorqueRunner(float(m.group(1)), magnet) if m else BestFixedRunner(magnet)
+            runner = (FixedTorqueRunner(float(m.group(1)), magnet, friction) if m
+                      else BestFixedRunner(magnet, pole_friction=friction))
             return runner, magnet
         if spec.startswith("fixed") or spec.startswith("best-fixed"):
-            raise ValueError(f"bad policy spec {policy!r}: use fixed:<Nm>[+magnet] or best-fixed[+magnet]")
+            raise ValueError(f"bad policy spec {policy!r}: use fixed:<Nm>[+magnet|+load] "
+                             "or best-fixed[+magnet|+load]")
         return EnvRunner(spec), True if device is None else bool(device)
     if hasattr(policy, "predict"):
         return EnvRunner(policy), True if device is None else bool(device)
     if callable(policy):
         return ControllerRunner(policy), True if device is None else bool(device)
     raise TypeError(f"policy must be a spec string, a controller callable or an object with predict(), got {policy!r}")
+
+
+def check_spec(spec: str) -> None:
+    """Raise ValueError now for a spec that names neither a baseline nor a saved model."""
+    runner, _ = parse_policy(spec)
+    if isinstance(runner, EnvRunner):
+        from agents.loading import is_baseline, resolve_model_path
+
+        if not (is_baseline(spec) or resolve_model_path(spec) is not None):
+            raise ValueError(f"unknown policy {spec!r}: not a saved model path and not one of "
+                             "fixed:<Nm>[+magnet|+load], best-fixed[+magnet|+load], slip, oracle")
 
 
 def label(policy: Any, device: bool | None = None) -> str:

@@ -67,15 +67,10 @@ SIG_N = np.array([-1.0, 1.0, -1.0, 1.0])
 
 
 @nb.njit(cache=True, inline="always")
-def sat(x: float) -> float:
-    """Smooth sign: x / sqrt(1 + x^2)."""
-    return x / math.sqrt(1.0 + x * x)
-
-
-@nb.njit(cache=True, inline="always")
-def dsat(x: float) -> float:
-    """Derivative of `sat`."""
-    return 1.0 / (1.0 + x * x) ** 1.5
+def sat(x: float) -> tuple[float, float]:
+    """Smooth sign x / sqrt(1 + x^2) and its derivative (1 + x^2)^(-3/2)."""
+    rs = 1.0 / math.sqrt(1.0 + x * x)
+    return x * rs, rs * rs * rs
 
 
 @nb.njit(cache=True)
@@ -210,8 +205,9 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
         pnc -= F * u
         # curve resistance of the locomotive, W_in (flange rubbing and lateral slip)
         W0 = 0.25 * p[P_m_loco] * p[P_w_R]
-        W = W0 * sat(vw / v_fric)
-        aux[A_KW + k] = W0 * dsat(vw / v_fric) / v_fric
+        sg, dsg = sat(vw / v_fric)
+        W = W0 * sg
+        aux[A_KW + k] = W0 * dsg / v_fric
         pnc -= W * vw
         acc[IXW + k] = (m_w * g * sin_a + Fx - F - W) / m_w
 
@@ -224,9 +220,10 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
         tors = c_phi * (q[IPW + k] - q[IPG + i]) + b_phi * (qd[IPW + k] - qd[IPG + i])
         pnc -= b_phi * (qd[IPW + k] - qd[IPG + i]) ** 2
         Mfr0 = (1.0 - share) * Mi + r * p[P_w_x] * max(N, 0.0)
-        Ms = Mfr0 * sat(om / omega_eps)
-        aux[A_MS + k] = (1.0 - share) * Mi * sat(om / omega_eps)
-        aux[A_KMW + k] = Mfr0 * dsat(om / omega_eps) / omega_eps
+        sg, dsg = sat(om / omega_eps)
+        Ms = Mfr0 * sg
+        aux[A_MS + k] = (1.0 - share) * Mi * sg
+        aux[A_KMW + k] = Mfr0 * dsg / omega_eps
         pnc -= Ms * om
         acc[IPW + k] = (r * F - Ms - tors) / I_w
 
@@ -241,9 +238,10 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
             tors += c_phi * (q[IPW + k] - q[IPG + i]) + b_phi * (qd[IPW + k] - qd[IPG + i])
         om = qd[IPG + i]
         Mg0 = 2.0 * share * Mi
-        Mg = Mg0 * sat(om / omega_eps)
+        sg, dsg = sat(om / omega_eps)
+        Mg = Mg0 * sg
         aux[A_MG + i] = Mg
-        aux[A_KG + i] = Mg0 * dsat(om / omega_eps) / omega_eps
+        aux[A_KG + i] = Mg0 * dsg / omega_eps
         pnc -= Mg * om
         acc[IPG + i] = (tors - Mg) / p[P_I_g]
 
@@ -256,8 +254,9 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
         Qx -= Fm_t
         vm = qd[IXM + k]
         F0 = aux[A_Z + k] * p[P_F_m]
-        Ffr = F0 * sat(vm / v_fric)
-        aux[A_KXM + k] = F0 * dsat(vm / v_fric) / v_fric
+        sg, dsg = sat(vm / v_fric)
+        Ffr = F0 * sg
+        aux[A_KXM + k] = F0 * dsg / v_fric
         pnc -= Ffr * vm
         acc[IXM + k] = (m_m * g * sin_a + Fm_t - Ffr) / m_m
 
@@ -267,8 +266,9 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
     Qx += Fc
     vc = qd[IXC]
     Wc0 = m_c * (p[P_w_v] + p[P_w_R])
-    Wc = Wc0 * sat(vc / v_fric)
-    aux[A_KC] = Wc0 * dsat(vc / v_fric) / v_fric
+    sg, dsg = sat(vc / v_fric)
+    Wc = Wc0 * sg
+    aux[A_KC] = Wc0 * dsg / v_fric
     pnc -= Wc * vc
     m_c_eff = m_c + p[P_I_zv] * inv_R * inv_R
     acc[IXC] = (m_c * g * sin_a - Fc - Wc) / m_c_eff if m_c_eff > 0.0 else 0.0

@@ -1,0 +1,165 @@
+"""Baseline controllers, policy loading and the evaluation pipeline."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.base import BasePolicy, Policy
+from agents.baselines import (BestFixed, FixedTorque, Oracle, SlipController, best_fixed_torque,
+                              feasible)
+from agents.loading import load_policy
+from envs.scenarios import make_scenario
+from envs.simulate import FixedProgram, simulate
+from train.evaluation import Episode, evaluate, make_env, run_episode, summarize
+
+#: fast kernel vs the solve_ivp reference on stop distance (tests/test_physics.py)
+SIM_TOL_REL = 0.005
+BASELINES = ["fixed:1147", "fixed:1147+magnet", "best-fixed", "best-fixed+magnet", "slip", "oracle"]
+
+
+def test_every_baseline_runs_through_evaluate():
+    eps = evaluate(BASELINES, ["slope-20"], episodes=2, seed=3)
+    assert [e.policy for e in eps] == [b for b in BASELINES for _ in range(2)]
+    summary = summarize(eps)
+    assert set(summary) == set(BASELINES)
+    for pol, scs in summary.items():
+        m = scs["slope-20"]
+        assert m["episodes"] == 2
+        assert 0.0 <= m["success_rate"] <= 1.0
+        assert 0.0 <= m["lock_time_share"] <= 1.0
+        assert np.isfinite(m["mean_stop_distance_m"]) and m["mean_stop_distance_m"] > 0
+    # the same episodes (same rail draws) for every policy
+    rails = {pol: [e.rail for e in eps if e.policy == pol] for pol in BASELINES}
+    assert len({tuple(r) for r in rails.values()}) == 1
+    assert summary["oracle"]["slope-20"]["success_rate"] == 1.0
+
+
+def test_evaluate_cli_json(tmp_path, capsys):
+    from train.cli import main
+
+    rc = main(["evaluate", "--policy", "fixed:800+magnet", "--policy", "slip", "--scenarios",
+               "slope-10", "--episodes", "1", "--json", "--out", str(tmp_path), "--no-plots"])
+    assert rc == 0
+    data = json.loads(capsys.readouterr().out)
+    assert set(data) == {"fixed:800+magnet", "slip"}
+    for pol in data.values():
+        assert {"success_rate", "mean_stop_distance_m", "lock_time_share"} <= set(pol["slope-10"])
+    assert (tmp_path / "results.csv").read_text().startswith("policy,scenario,")
+    assert "| slip |" in (tmp_path / "results.md").read_text()
+
+
+def _paper(policy_spec: str) -> Episode:
+    env = make_env("paper-stage1")
+    ep, _ = run_episode(load_policy(policy_spec, env), env, seed=0)
+    return ep
+
+
+def test_paper_torque_locks_without_magnet_and_not_with_it():
+    off = _paper("fixed:1147")
+    assert not off.success and off.lock_time_share > 0.3 and off.peak_slip > 0.5
+    assert off.stop_distance_m is None  # it runs away past the limit
+    on = _paper("fixed:1147+magnet")
+    assert on.success and on.lock_time_share == 0.0 and on.peak_slip < 0.05
+    assert on.stop_distance_m == pytest.approx(27.6, abs=0.5)  # the paper's stage 2 run
+
+
+@pytest.mark.parametrize("rail,slope", [("dirty", 0), ("dirty", 30), ("wet", 40), ("dry", 20),
+                                        ("sanded", 50)])
+def test_oracle_is_never_beaten(rail, slope):
+    cfg = make_scenario(f"slope-{slope}", rail=rail).config()
+    res = {}
+    for spec in BASELINES:
+        env = make_env(cfg)
+        ep, _ = run_episode(load_policy(spec, env), env, seed=1)
+        res[spec] = ep
+    orc = res["oracle"]
+    assert orc.success
+    assert orc.lock_time_share == 0.0
+    for spec, ep in res.items():
+        if ep.success:
+            assert orc.stop_distance_m <= ep.stop_distance_m * (1 + SIM_TOL_REL), spec
+
+
+def test_best_fixed_is_the_lock_free_optimum():
+    sc = make_scenario("slope-20", rail="dirty")
+    r = best_fixed_torque(sc, magnet=True)
+    assert r.stopped and 1000 < r.torque_nm < 2000
+    at = simulate(sc, FixedProgram(r.torque_nm, True)).summary()
+    assert not at["wheel_lock"]
+    assert at["stop_distance_m"] == pytest.approx(r.stop_distance_m, rel=1e-3)
+    above = simulate(sc, FixedProgram(r.torque_nm + 15.0, True)).summary()
+    assert above["wheel_lock"]  # a little more torque locks
+    below = simulate(sc, FixedProgram(r.torque_nm - 100.0, True)).summary()
+    assert below["stop_distance_m"] > at["stop_distance_m"]
+    # no magnet: less torque is lock-free, and the stop is longer
+    r0 = best_fixed_torque(sc, magnet=False)
+    assert r0.torque_nm < r.torque_nm
+    assert (r0.stop_distance_m or 1e9) > r.stop_distance_m
+
+
+def test_feasibility_from_the_oracle():
+    assert feasible(make_scenario("slope-10", rail="dirty"))
+    assert not feasible(make_scenario("slope-50", rail="dirty"))  # even the oracle overshoots
+
+
+def test_slip_controller_saves_the_paper_case():
+    ep = _paper("slip")
+    assert ep.success and ep.lock_time_share == 0.0 and ep.peak_slip < 0.1
+
+
+def test_predict_single_and_batch():
+    env = make_env("slope-20")
+    obs, _ = env.reset(seed=0)
+    for pol in (FixedTorque(500.0, True), SlipController()):
+        assert isinstance(pol, Policy)
+        a1, st = pol.predict(obs)
+        assert a1.shape == (2,) and a1.dtype == np.float32 and st is None
+        ab, _ = pol.predict(np.stack([obs, obs, obs]), episode_start=np.ones(3, bool))
+        assert ab.shape == (3, 2)
+        np.testing.assert_allclose(ab[0], a1)
+        assert env.action_space.contains(a1)
+    a, _ = FixedTorque(500.0, True).predict(obs)
+    assert a[0] == pytest.approx(500.0 / 1000.0 - 1.0) and a[1] > 0
+    with pytest.raises(ValueError, match="NaN"):
+        SlipController().predict(np.full_like(obs, np.nan))
+    with pytest.raises(ValueError, match="shape"):
+        FixedTorque(1.0).predict(np.zeros((2, 2, 2)))
+
+
+def test_privileged_baselines_need_their_env():
+    obs = make_env("slope-20").reset(seed=0)[0]
+    with pytest.raises(ValueError, match="env"):
+        Oracle().predict(obs)
+    with pytest.raises(ValueError, match="env"):
+        BestFixed(True).predict(obs)
+
+
+def test_per_axle_actions():
+    env = make_env("slope-20", per_axle=True)
+    obs, _ = env.reset(seed=0)
+    for spec in ("fixed:700", "oracle", "slip", "best-fixed+magnet"):
+        a, _ = load_policy(spec, env).predict(obs)
+        assert a.shape == (3,), spec
+
+
+@pytest.mark.parametrize("bad", ["fixed", "fixed:-5", "fixed:abc", "best-fixed+sand", "ppo",
+                                 "no/such/model.zip", "fixed:3000"])
+def test_unknown_or_bad_specs(bad):
+    with pytest.raises(ValueError):
+        load_policy(bad)
+
+
+def test_bad_inputs():
+    with pytest.raises(TypeError):
+        load_policy(3)
+    with pytest.raises(ValueError):
+        SlipController(slip_target=0.7)
+    with pytest.raises(ValueError):
+        BasePolicy(action_dim=5)
+    with pytest.raises(ValueError, match="episodes"):
+        evaluate(["slip"], "slope-0", episodes=0)
+    with pytest.raises(ValueError, match="unknown scenario"):
+        evaluate(["slip"], "slope-x", episodes=1)

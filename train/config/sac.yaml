@@ -1,0 +1,19 @@
+# SAC for MineTrainBraking-v0 (RL Baselines3 Zoo layout).
+MineTrainBraking-v0:
+  n_envs: 4
+  n_timesteps: !!float 2e5
+  policy: 'MlpPolicy'
+  normalize: "dict(norm_obs=True, norm_reward=False)"
+  learning_rate: !!float 7.3e-4
+  buffer_size: 300000
+  batch_size: 256
+  learning_starts: 5000
+  gamma: 0.995
+  tau: 0.02
+  train_freq: 8
+  gradient_steps: 4
+  ent_coef: 'auto'
+  policy_kwargs: "dict(net_arch=[128, 128], log_std_init=-2.0)"
+  eval_freq: 20000
+  torch_threads: 1
+  numba_threads: 1  # threads of the batched kernel; 1 is fastest on a shared 2-core box
