@@ -1,7 +1,7 @@
 """Env throughput: MineTrainBraking-v0 vs Pendulum-v1, and the native batched env (N = 64).
 
 Run: ``.venv/bin/python bench/bench_env.py [--seconds 3] [--num-envs 64]``. Prints env
-steps per second (each step = 0.1 s of braking = 100 kernel steps of 1 ms), the ratio to
+steps per second (each step = 0.1 s of braking = 50 kernel steps of 2 ms, `Numerics.dt_s`), the ratio to
 Pendulum-v1 (target >= 0.2) and the batched aggregate and its ratio to the single env
 (target >= 1.8). Episodes are reset as they end; the policy is a fixed medium torque with
 the magnet down on the randomized training distribution.
@@ -19,6 +19,12 @@ import numpy as np
 
 import envs  # noqa: F401
 
+
+
+from envs.physics.params import TrainParams as _TP  # noqa: E402
+
+H = _TP().numerics.dt_s  # physics step, s
+N_SUB = int(round(0.1 / H))  # kernel steps per 0.1 s control step
 
 def single_rate(env: gym.Env, action: np.ndarray, seconds: float) -> float:
     """Steps per second of one env over about `seconds` (resets included)."""
@@ -65,11 +71,11 @@ def kernel_rate(seconds: float) -> float:
     s0 = M.initial_state(p, 5.0)
     tq, mag, work, peak = np.array([300.0, 300.0]), np.zeros(4), np.zeros(1), np.zeros(4)
     s = s0.copy()
-    advance(s, tq, mag, p, 1e-3, 100, work, peak)
+    advance(s, tq, mag, p, H, N_SUB, work, peak)
     n, t0 = 0, time.perf_counter()
     while True:
-        s[:] = s0  # a fresh moving train each time: every call takes all 100 steps
-        advance(s, tq, mag, p, 1e-3, 100, work, peak)
+        s[:] = s0  # a fresh moving train each time: every call takes all N_SUB steps
+        advance(s, tq, mag, p, H, N_SUB, work, peak)
         n += 1
         dt = time.perf_counter() - t0
         if dt >= seconds:
@@ -78,31 +84,42 @@ def kernel_rate(seconds: float) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--seconds", type=float, default=0.5, help="per measurement")
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds (median)")
     ap.add_argument("--num-envs", type=int, default=64)
     args = ap.parse_args()
     a = np.array([0.0, 1.0], np.float32)  # 1000 N m per wheel, magnet lowered
-    ours = single_rate(gym.make("MineTrainBraking-v0"), a, args.seconds)
+    ours_env = gym.make("MineTrainBraking-v0")
     pend_env = gym.make("Pendulum-v1")
-    pend = single_rate(pend_env, np.array([0.5], np.float32), args.seconds)
     venv = gym.make_vec("MineTrainBraking-v0", num_envs=args.num_envs)
-    batched = batched_rate(venv, np.tile(a, (args.num_envs, 1)), args.seconds)
+    va = np.tile(a, (args.num_envs, 1))
     threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    batched_1 = batched_rate(venv, np.tile(a, (args.num_envs, 1)), args.seconds)
-    numba.set_num_threads(threads)
-    kernel = kernel_rate(args.seconds)
-    print(f"cpus={os.cpu_count()} numba_threads={numba.get_num_threads()} "
-          f"layer={numba.threading_layer()}")
-    print(f"MineTrainBraking-v0 (gym.make)         {ours:10.0f} steps/s")
-    print(f"Pendulum-v1 (gym.make)                 {pend:10.0f} steps/s")
-    print(f"ratio ours / Pendulum                  {ours / pend:10.3f}   (target >= 0.2)")
-    print(f"native batched N={args.num_envs:<3d} aggregate        {batched:10.0f} steps/s")
-    print(f"ratio batched / single                 {batched / ours:10.2f}   (target >= 1.8)")
-    print(f"native batched N={args.num_envs:<3d} on 1 numba thread  {batched_1:10.0f} steps/s")
-    print(f"kernel alone: advance(100 x 1 ms)      {kernel:10.0f} calls/s = the ceiling of "
-          f"the single env ({kernel / pend:.3f} x Pendulum)")
-    print(f"load average (1, 5, 15 min)            {os.getloadavg()}")
+    rows = []
+    for _ in range(args.rounds):  # interleaved, so a busy machine slows all alike
+        ours = single_rate(ours_env, a, args.seconds)
+        pend = single_rate(pend_env, np.array([0.5], np.float32), args.seconds)
+        batched = batched_rate(venv, va, args.seconds)
+        numba.set_num_threads(1)
+        batched_1 = batched_rate(venv, va, args.seconds)
+        numba.set_num_threads(threads)
+        kernel = kernel_rate(args.seconds)
+        rows.append((ours, pend, batched, batched_1, kernel, ours / pend, batched / ours,
+                     batched_1 / ours))
+    med = np.median(np.array(rows), axis=0)
+    ours, pend, batched, batched_1, kernel, r_pend, r_batch, r_batch1 = med
+    n = args.num_envs
+    print(f"cpus={os.cpu_count()} numba_threads={threads} layer={numba.threading_layer()} "
+          f"rounds={args.rounds} x {args.seconds} s, medians")
+    print(f"MineTrainBraking-v0 (gym.make)          {ours:10.0f} steps/s")
+    print(f"Pendulum-v1 (gym.make)                  {pend:10.0f} steps/s")
+    print(f"ratio ours / Pendulum                   {r_pend:10.3f}   (target >= 0.2)")
+    print(f"native batched N={n:<3d} aggregate         {batched:10.0f} steps/s")
+    print(f"ratio batched / single                  {r_batch:10.2f}   (target >= 1.8)")
+    print(f"native batched N={n:<3d} on 1 numba thread {batched_1:10.0f} steps/s "
+          f"(ratio {r_batch1:.2f})")
+    print(f"kernel alone: advance({N_SUB} x {H * 1e3:g} ms)        {kernel:10.0f} calls/s "
+          f"(= {kernel / pend:.3f} x Pendulum: the single env's ceiling)")
+    print(f"load average (1, 5, 15 min)             {os.getloadavg()}")
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ def best_of(fn, repeats: int = 5) -> float:
 def main() -> None:
     sc = make_scenario("paper-stage2")
     p = pack(sc.params())
-    h = 1e-3
+    h = sc.params().numerics.dt_s
     tq, mg = np.full(2, sc.torque_nm), np.ones(4)
 
     # 1. real-time factor: stage 1 (lock-up, no stop) for 20 simulated seconds
@@ -49,12 +49,13 @@ def main() -> None:
 
     def run_stage1() -> None:
         s = s0.copy()
-        advance(s, tq, np.zeros(4), p1, h, 20000, np.zeros(1), np.zeros(4))
+        advance(s, tq, np.zeros(4), p1, h, int(round(20.0 / h)), np.zeros(1), np.zeros(4))
 
     run_stage1()  # compile
     wall = best_of(run_stage1)
-    print(f"full model, fast kernel (h = 1 ms): {20.0 / wall:,.0f} simulated s per wall s "
-          f"({wall / 20000 * 1e6:.2f} us per step, one core)")
+    n = int(round(20.0 / h))
+    print(f"full model, fast kernel (h = {h * 1e3:g} ms): {20.0 / wall:,.0f} simulated s per wall s "
+          f"({wall / n * 1e6:.2f} us per step, one core)")
 
     # 2. speed-up at equal accuracy, the way the env uses the physics: a controller samples
     #    every 0.1 s, so each integrator restarts at every control step.
@@ -76,7 +77,7 @@ def main() -> None:
     fast_tr = simulate(sc, t_end=20.0)
     err_fast = error(fast_tr)
     t_fast = best_of(lambda: simulate(sc, t_end=20.0))
-    print(f"  fast kernel, h = 1 ms: error {err_fast:.1e}, {t_fast * 1e3:.0f} ms "
+    print(f"  fast kernel, h = {h * 1e3:g} ms: error {err_fast:.1e}, {t_fast * 1e3:.0f} ms "
           f"(stop at {fast_tr.summary()['stop_distance_m']:.4f} m; truth {truth.summary()['stop_distance_m']:.4f} m)")
     matched = None
     for rtol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7):
@@ -98,7 +99,7 @@ def main() -> None:
 
     def fast_run() -> float:
         s = s_init.copy()
-        advance(s, tq, mg, p, h, 40000, np.zeros(1), np.zeros(4))
+        advance(s, tq, mg, p, h, int(round(40.0 / h)), np.zeros(1), np.zeros(4))
         return s[M.IX]
 
     t_open = best_of(fast_run)

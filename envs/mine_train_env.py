@@ -337,6 +337,21 @@ def map_actions(A, discrete, levels, per_axle, per_section, max_torque, device, 
 
 
 @nb.njit(cache=True)
+def single_step(A, discrete, levels, per_axle, per_section, max_torque, device, mask, Mcmd, mag,
+                S, P, h, n, work, peak, R, C, sel, noise_std, noise, t_taken, obs, comp, status):
+    """One control step of the single env in one call: `map_actions`, the kernel
+    `advance` on row 0, then `post_step`. Returns `map_actions`' code (-1 = done)."""
+    bad = map_actions(A, discrete, levels, per_axle, per_section, max_torque, device, mask,
+                      Mcmd, mag)
+    if bad >= 0:
+        return bad
+    t_taken[0] = advance(S[0], Mcmd[0], mag[0], P[0], h, n, work[0], peak[0])
+    post_step(S, P, Mcmd, mag, R, C, sel, noise_std, noise, t_taken, mask, False, obs, comp,
+              status)
+    return -1
+
+
+@nb.njit(cache=True)
 def _peak_force(Q, V, p):
     """Largest Polach creep force over slip velocities 1e-4..3 m/s at load Q, speed V."""
     best = 0.0
@@ -728,16 +743,17 @@ class MineTrainBrakingEnv(gym.Env):
             raise RuntimeError("call reset() before step() (and after an episode ended)")
         st = self.setup
         A = st.as_array(action, 1)
-        bad = map_actions(A, st.discrete, st.torque_levels, st.per_axle, st.per_section,
-                          st.max_torque_nm, self._device, self._mask, self._Mcmd, self._mag)
+        bad = single_step(A, st.discrete, st.torque_levels, st.per_axle, st.per_section,
+                          st.max_torque_nm, self._device, self._mask, self._Mcmd, self._mag,
+                          self._S, self._P, st.h, st.n_sub, self._work, self._peak, self._R,
+                          st.C, st.sel, st.noise_std, self._noise, self._t_taken, self._obs,
+                          self._comp, self._status)
         if bad >= 0:
             raise ValueError(f"invalid action {action!r}: "
                              + ("entries must be integers in the MultiDiscrete ranges "
                                 f"{self.action_space.nvec.tolist()}" if st.discrete
                                 else "entries must be finite"))
-        self._t_taken[0] = advance(self._S[0], self._Mcmd[0], self._mag[0], self._P[0], st.h,
-                                   st.n_sub, self._work[0], self._peak[0])
-        self._observe(reset=False)
+        self._draw_noise()  # for the next step, so a rejected action draws nothing
         status = self._status[0]
         terminated = bool(status[ST_TERM])
         self._needs_reset = terminated
@@ -760,13 +776,19 @@ class MineTrainBrakingEnv(gym.Env):
             self._renderer = None
 
     # -- helpers -------------------------------------------------------------------
-    def _observe(self, reset: bool) -> None:
-        st = self.setup
-        if st.draw_noise:
+    def _draw_noise(self) -> None:
+        """Sensor noise for the next observation, from np_random (nothing if noise-free)."""
+        if self.setup.draw_noise:
             self._noise[0] = self.np_random.standard_normal(self._noise.shape[1])
+
+    def _observe(self, reset: bool) -> None:
+        """The reset observation; then the noise of the first step is drawn."""
+        st = self.setup
+        self._draw_noise()
         post_step(self._S, self._P, self._Mcmd, self._mag, self._R, st.C, st.sel, st.noise_std,
                   self._noise, self._t_taken, self._mask, reset, self._obs, self._comp,
                   self._status)
+        self._draw_noise()
 
     def _info(self) -> dict[str, Any]:
         return make_info(self.setup, self._sc_dict, self._feasible, self._R[0], self._status[0],

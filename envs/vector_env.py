@@ -25,8 +25,8 @@ from gymnasium.vector.utils import batch_space
 
 from .mine_train_env import (
     END_REASONS, NR, NST, R_LOCKED_EVER, R_LOCKTIME, R_MAXSLIP, R_TIME, R_V, R_X, REWARD_KEYS,
-    ST_LOCKED, ST_REASON, ST_REWARD, ST_STOPPED, ST_TERM, EpisodeSetup, MineTrainBrakingEnv,
-    map_actions, post_step,
+    ST_LOCKED, ST_REASON, ST_REWARD, ST_STOPPED, ST_TERM, EpisodeSetup, Renderer, map_actions,
+    post_step,
 )
 from .physics import model as M
 from .physics.integrators import advance_batch
@@ -92,7 +92,7 @@ class MineTrainBrakingVectorEnv(VectorEnv):
         self._feasible = np.full(B, None, dtype=object)
         self._scen = {k: np.full(B, None, dtype=object) for k in _SCENARIO_KEYS}
         self._started = False
-        self._viewer: MineTrainBrakingEnv | None = None
+        self._viewer: Renderer | None = None
 
     # -- resets --------------------------------------------------------------------
     def _reset_rows(self, rows: np.ndarray, seeds: list[int | None],
@@ -119,6 +119,7 @@ class MineTrainBrakingVectorEnv(VectorEnv):
         self._draw_noise(rows)
         post_step(self._S, self._P, self._Mcmd, self._mag, self._R, st.C, st.sel, st.noise_std,
                   self._noise, self._t_taken, mask, True, self._obs, self._comp, self._status)
+        self._draw_noise(rows)  # the noise of each row's next step, as the single env does
 
     def _draw_noise(self, rows: np.ndarray) -> None:
         if self.setup.draw_noise:
@@ -168,10 +169,10 @@ class MineTrainBrakingVectorEnv(VectorEnv):
                                 else "finite"))
         advance_batch(self._S, self._Mcmd, self._mag, self._P, st.h, st.n_sub, self._work,
                       self._peak, self._active, self._t_taken)
-        self._draw_noise(np.flatnonzero(self._active))
         post_step(self._S, self._P, self._Mcmd, self._mag, self._R, st.C, st.sel, st.noise_std,
                   self._noise, self._t_taken, self._active, False, self._obs, self._comp,
                   self._status)
+        self._draw_noise(np.flatnonzero(self._active))
         self._steps[self._active] += 1
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
@@ -285,10 +286,8 @@ class MineTrainBrakingVectorEnv(VectorEnv):
         """A frame of train 0 (side view), like the single env's rgb_array."""
         if self.render_mode is None:
             return None
-        from .mine_train_env import Renderer
-
         if self._viewer is None:
-            self._viewer = Renderer()  # type: ignore[assignment]
+            self._viewer = Renderer()
         s, b = self._S[0], 0
         acc, act, aux = np.empty(M.NQ), np.empty(6), np.empty(M.NA)
         M.evaluate(s, self._Mcmd[b], self._mag[b], self._P[b], acc, act, aux)
@@ -296,9 +295,9 @@ class MineTrainBrakingVectorEnv(VectorEnv):
                 aux[M.A_SLIP:M.A_SLIP + 4].copy(), aux[M.A_F:M.A_F + 4].copy(),
                 aux[M.A_N:M.A_N + 4].copy(), s[M.IM:M.IM + 2].copy(), aux[M.A_Z:M.A_Z + 4].copy())
         sc = {k: v[b] for k, v in self._scen.items()}
-        return self._viewer.draw([snap], sc)  # type: ignore[union-attr]
+        return self._viewer.draw([snap], sc)
 
     def close_extras(self, **kwargs: Any) -> None:
         if self._viewer is not None:
-            self._viewer.close()  # type: ignore[union-attr]
+            self._viewer.close()
             self._viewer = None

@@ -450,3 +450,15 @@ def test_bad_reset_options_raise(options, match):
     env = MineTrainBrakingEnv()
     with pytest.raises((ValueError, TypeError), match=match):
         env.reset(seed=0, options=options)
+
+
+def test_rejected_action_leaves_the_episode_unchanged():
+    a = gym.make(ENV_ID, observation="sensors").unwrapped
+    b = gym.make(ENV_ID, observation="sensors").unwrapped
+    a.reset(seed=9)
+    b.reset(seed=9)
+    with pytest.raises(ValueError):
+        a.step(np.array([np.nan, 1.0], np.float32))
+    for _ in range(5):
+        act = np.array([0.1, 1.0], np.float32)
+        assert np.array_equal(a.step(act)[0], b.step(act)[0])

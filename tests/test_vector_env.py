@@ -191,3 +191,12 @@ def test_vector_env_bad_input():
         venv.reset(options={"reset_mask": [1, 0]})
     with pytest.raises(ValueError, match="colour"):
         venv.reset(options={"colour": 1})
+
+
+def test_vector_render_rgb_array():
+    venv = MineTrainBrakingVectorEnv(num_envs=2, scenario="slope-10", render_mode="rgb_array")
+    venv.reset(seed=0)
+    venv.step(np.zeros((2, 2), np.float32))
+    frame = venv.render()
+    assert frame.dtype == np.uint8 and frame.shape[2] == 3 and frame.std() > 5
+    venv.close()

@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-COMPARE_TIMESTEPS = 700_000  # PPO env steps of the default run (~8-10 min here)
+COMPARE_TIMESTEPS = 1_000_000  # PPO env steps of the default run (~8 min on 2 cores)
 COMPARE_EPISODES = 8  # per slope scenario
 BASELINES = ("fixed:1147", "fixed:1147+magnet", "best-fixed", "best-fixed+magnet", "slip", "oracle")
 

@@ -36,11 +36,19 @@ MAX_EPISODE_STEPS = 600
 # ---------------------------------------------------------------------------
 # files
 # ---------------------------------------------------------------------------
+def default_mode() -> int:
+    """The permission bits a plain new file gets under the current umask."""
+    um = os.umask(0)
+    os.umask(um)
+    return 0o666 & ~um
+
+
 def atomic_write(path: str | os.PathLike, data: str | bytes) -> Path:
     """Write `data` to `path` via a temp file in the same folder and os.replace."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.chmod(tmp, default_mode())  # mkstemp makes 0600 files
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data.encode() if isinstance(data, str) else data)

@@ -362,8 +362,11 @@ def allowable_mass(slope_permille: float, rail: str = "dirty", speed_m_s: float 
         return cache[m]
 
     if guess_t is None:
-        v = methodology_variants(base.slope_permille, rail, base.speed_m_s)
-        guess_t = v["device-full" if dev else "no-device"].allowable_mass_t
+        try:
+            v = methodology_variants(base.slope_permille, rail, base.speed_m_s)
+            guess_t = v["device-full" if dev else "no-device"].allowable_mass_t
+        except ValueError:  # the resistance alone stops the cars: the methodology sets no limit
+            guess_t = mass_max_t
     g = min(max(float(guess_t), mass_min_t), mass_max_t)
     if trial(g).success:
         lo, hi = g, None

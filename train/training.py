@@ -2,8 +2,9 @@
 
 `train(algo, timesteps, scenario, seed, n_envs, out)`: the batched env (through the SB3
 adapter of `envs.sb3_vec`, else a DummyVecEnv of single envs), VecNormalize (saved beside
-the model), an EvalCallback on a fixed evaluation set (slopes 0..50 per mille x the four
-rail conditions) keeping the best model, checkpoints, TensorBoard logs and a progress bar.
+the model), an EvalCallback on a fixed model-selection set (40 scenarios drawn once from
+the randomized training distribution) keeping the best model, checkpoints, TensorBoard
+logs and a progress bar.
 Hyperparameters come from ``train/config/<algo>.yaml`` (RL Zoo layout). Every model, its
 normalization statistics and its sidecar JSON are written atomically.
 
@@ -33,7 +34,7 @@ import yaml
 from agents.loading import ALGOS, meta_path, stats_path
 from envs.scenarios import SLOPE_SET
 
-from .evaluation import RAILS, make_env
+from .evaluation import RAILS, default_mode, make_env
 
 CONFIG_DIR = Path(__file__).with_name("config")
 ENV_ID = "MineTrainBraking-v0"
@@ -101,11 +102,20 @@ def _has_monitor(venv: Any) -> bool:
     return False
 
 
-def eval_configs() -> list[list[dict[str, Any]]]:
-    """The fixed evaluation set: per rail condition, the 11 slope scenarios."""
+def eval_configs(scenario: Any = None, n_sets: int = 4, per_set: int = 10,
+                 seed: int = 2024) -> list[list[dict[str, Any]]]:
+    """The fixed model-selection set: `n_sets` x `per_set` scenarios drawn once (seeded)
+    from the env's randomized training distribution, so the best model is chosen on
+    scenarios other than the `slopes` comparison set; or, when training on one scenario,
+    that scenario."""
+    from envs.mine_train_env import DEFAULT_RANDOMIZATION, sample_config
     from envs.scenarios import make_scenario
 
-    return [[make_scenario(f"slope-{s}", rail=r).config() for s in SLOPE_SET] for r in RAILS]
+    if scenario is not None:
+        return [[make_scenario(scenario).config()]]
+    rng = np.random.default_rng(seed)
+    return [[make_scenario(sample_config(rng, DEFAULT_RANDOMIZATION)).config()
+             for _ in range(per_set)] for _ in range(n_sets)]
 
 
 class ScenarioCycle:
@@ -129,10 +139,10 @@ class ScenarioCycle:
         return _Cycle(env)
 
 
-def make_eval_vec(env_kwargs: Mapping[str, Any]) -> tuple[Any, int]:
+def make_eval_vec(env_kwargs: Mapping[str, Any], scenario: Any = None) -> tuple[Any, int]:
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
-    sets = eval_configs()
+    sets = eval_configs(scenario)
 
     def thunk(cfgs: list[dict[str, Any]]):
         return lambda: ScenarioCycle.wrap(make_env(None, **dict(env_kwargs)), cfgs)
@@ -148,6 +158,7 @@ def make_eval_vec(env_kwargs: Mapping[str, Any]) -> tuple[Any, int]:
 def _tmp_in(dirpath: Path, suffix: str) -> str:
     fd, tmp = tempfile.mkstemp(dir=dirpath, prefix=".tmp-", suffix=suffix)
     os.close(fd)
+    os.chmod(tmp, default_mode())  # mkstemp makes 0600 files
     return tmp
 
 
@@ -256,7 +267,7 @@ def train(algo: str = "ppo", timesteps: int | None = None, scenario: Any = None,
     eval_env, n_eval = None, 0
     ef = int(eval_freq if eval_freq is not None else hp.get("eval_freq", 50_000))
     if ef > 0:
-        ev, n_eval = make_eval_vec(env_kwargs)
+        ev, n_eval = make_eval_vec(env_kwargs, scenario)
         eval_env = VecNormalize(ev, training=False, norm_reward=False, gamma=gamma,
                                 norm_obs=norm_kw.get("norm_obs", True))
     kwargs = {k: v for k, v in hp.items() if k not in _NON_ALGO_KEYS}

@@ -23,7 +23,7 @@ from .model import (
 from .params import P_t_low, P_I_g, P_I_w1, P_I_w2, P_I_zv, P_M_max, P_inv_R, P_m_c, P_m_m, P_m_w, P_r, P_v_stop
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def step(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray, h: float,
          acc: np.ndarray, act: np.ndarray, aux: np.ndarray) -> float:
     """Advance `s` in place by one step `h`; returns the non-conservative work of the step (J)."""
@@ -64,7 +64,7 @@ def step(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray, h: flo
     return h * aux[A_PNC]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def advance(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray, h: float,
             n: int, work: np.ndarray, peak: np.ndarray) -> float:
     """Take up to `n` steps; stop early when the train stops.
@@ -95,7 +95,7 @@ def advance(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray, h: 
     return n * h
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def advance_batch(S: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, P: np.ndarray, h: float,
                   n: int, work: np.ndarray, peak: np.ndarray, active: np.ndarray,
                   t_taken: np.ndarray) -> None:

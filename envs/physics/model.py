@@ -66,14 +66,14 @@ SIG_I = np.array([1.0, 1.0, -1.0, -1.0])
 SIG_N = np.array([-1.0, 1.0, -1.0, 1.0])
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def sat(x: float) -> tuple[float, float]:
     """Smooth sign x / sqrt(1 + x^2) and its derivative (1 + x^2)^(-3/2)."""
     rs = 1.0 / math.sqrt(1.0 + x * x)
     return x * rs, rs * rs * rs
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def polach(Q: float, u: float, V: float, mu0: float, A: float, B: float, kA: float, kS: float,
            C_N13: float) -> tuple[float, float]:
     """Polach (2005) longitudinal creep force and its slope dF/du.
@@ -102,13 +102,13 @@ def polach(Q: float, u: float, V: float, mu0: float, A: float, B: float, kA: flo
     return (F if u >= 0.0 else -F), dF
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def magnet_contact(cmd: float, lam: float) -> float:
     """Z_in: 1 once a section that is commanded down has reached the rail, else 0."""
     return 1.0 if (cmd > 0.0 and lam >= 1.0 - 1e-12) else 0.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
              acc: np.ndarray, act: np.ndarray, aux: np.ndarray) -> None:
     """All forces of the model at state `s`; writes the accelerations `acc` (NQ),
@@ -303,7 +303,7 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
     aux[A_PNC] = pnc
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def mechanical_energy(s: np.ndarray, p: np.ndarray) -> float:
     """Kinetic + gravitational + elastic energy (J), the counterpart of `evaluate`'s power."""
     q = s[:NQ]
@@ -371,7 +371,7 @@ def initial_state(p: np.ndarray, speed_m_s: float, magnet_on_rail: bool = False)
     return s
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def rhs(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray) -> np.ndarray:
     """ds/dt of the whole state, plus the non-conservative power as a last entry."""
     acc = np.empty(NQ)
@@ -386,7 +386,7 @@ def rhs(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray) -> np.n
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def peak_creep_force(p: np.ndarray, Q: float, v: float) -> tuple[float, float]:
     """The adhesion limit of one wheel: the largest creep force (N) at load Q and speed v,
     and the slip velocity (m/s) where it occurs (golden-section search on u in (0, v])."""
@@ -410,7 +410,7 @@ def peak_creep_force(p: np.ndarray, Q: float, v: float) -> tuple[float, float]:
     return polach(Q, u, V, p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13])[0], u
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def safe_torque(p: np.ndarray, Q: float, v: float) -> float:
     """Quasi-static largest braking torque per wheel without lock-up (N m): the torque that
     the adhesion peak balances, less the rolling-resistance moment, r (F_peak - w_x Q)."""

@@ -150,7 +150,7 @@ class Numerics:
     v_eps_m_s: float = 0.05  #: creep reference speed floor sqrt(v^2 + v_eps^2), m/s
     v_fric_m_s: float = 0.02  #: regularisation of Coulomb resistances, m/s
     v_stop_m_s: float = 0.02  #: the train counts as stopped below this speed, m/s
-    dt_s: float = 1.0e-3  #: fixed step of the fast integrator, s
+    dt_s: float = 2.0e-3  #: fixed step of the fast integrator, s
 
 
 @dataclass(frozen=True)
