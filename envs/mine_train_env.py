@@ -42,11 +42,10 @@ from gymnasium import spaces
 
 from .physics import model as M
 from .physics.integrators import advance
-from .physics.model import polach
+from .physics.model import peak_creep_force
 from .physics.params import (
-    NP, P_C_N13, P_A, P_B, P_F_m, P_I_g, P_I_w1, P_I_w2, P_M_max, P_N_F, P_cos_a, P_g, P_kA,
-    P_kS, P_m_c, P_m_loco, P_m_w, P_m_bz, P_mu0, P_r, P_rate_M, P_sin_a, P_t_low, P_tau_M,
-    P_v_eps, P_w_R, P_w_v, P_w_x, TrainParams, pack,
+    NP, P_F_m, P_I_g, P_I_w1, P_I_w2, P_M_max, P_N_F, P_cos_a, P_g, P_m_c, P_m_loco, P_m_w, P_m_bz, P_mu0, P_r, P_rate_M, P_sin_a, P_t_low, P_tau_M,
+    P_w_R, P_w_v, P_w_x, TrainParams, pack,
 )
 from .scenarios import (
     BRAKING_PATH_LIMIT_M, DEFAULT_CONFIG, Scenario, make_scenario, validate_config,
@@ -337,34 +336,6 @@ def map_actions(A, discrete, levels, per_axle, per_section, max_torque, device, 
 
 
 @nb.njit(cache=True)
-def single_step(A, discrete, levels, per_axle, per_section, max_torque, device, mask, Mcmd, mag,
-                S, P, h, n, work, peak, R, C, sel, noise_std, noise, t_taken, obs, comp, status):
-    """One control step of the single env in one call: `map_actions`, the kernel
-    `advance` on row 0, then `post_step`. Returns `map_actions`' code (-1 = done)."""
-    bad = map_actions(A, discrete, levels, per_axle, per_section, max_torque, device, mask,
-                      Mcmd, mag)
-    if bad >= 0:
-        return bad
-    t_taken[0] = advance(S[0], Mcmd[0], mag[0], P[0], h, n, work[0], peak[0])
-    post_step(S, P, Mcmd, mag, R, C, sel, noise_std, noise, t_taken, mask, False, obs, comp,
-              status)
-    return -1
-
-
-@nb.njit(cache=True)
-def _peak_force(Q, V, p):
-    """Largest Polach creep force over slip velocities 1e-4..3 m/s at load Q, speed V."""
-    best = 0.0
-    Vr = math.sqrt(V * V + p[P_v_eps] ** 2)
-    for j in range(240):
-        u = 1e-4 * 10.0 ** (j * 4.5 / 239.0)
-        F, _ = polach(Q, u, Vr, p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13])
-        if F > best:
-            best = F
-    return best
-
-
-@nb.njit(cache=True)
 def estimate_stop_distance(p, v0, max_torque, use_magnet):
     """Braking path (m) of a best-case fixed program: the torque at peak adhesion, magnet down.
 
@@ -380,8 +351,8 @@ def estimate_stop_distance(p, v0, max_torque, use_magnet):
     resist = p[P_m_c] * (p[P_w_v] + p[P_w_R]) + p[P_m_loco] * p[P_w_R] + 4.0 * p[P_w_x] * n_wheel
     drive = m * g * p[P_sin_a]
     cap = min(max_torque, p[P_M_max]) / r
-    f0 = min(_peak_force(n_wheel, v0, p), cap)
-    f1 = min(_peak_force(n_wheel + p[P_N_F], v0, p), cap) if use_magnet else f0
+    f0 = min(peak_creep_force(p, n_wheel, v0)[0], cap)
+    f1 = min(peak_creep_force(p, n_wheel + p[P_N_F], v0)[0], cap) if use_magnet else f0
     t_mag = p[P_t_low]
     h = 0.01
     t, x, v = 0.0, 0.0, v0
@@ -743,11 +714,16 @@ class MineTrainBrakingEnv(gym.Env):
             raise RuntimeError("call reset() before step() (and after an episode ended)")
         st = self.setup
         A = st.as_array(action, 1)
-        bad = single_step(A, st.discrete, st.torque_levels, st.per_axle, st.per_section,
-                          st.max_torque_nm, self._device, self._mask, self._Mcmd, self._mag,
-                          self._S, self._P, st.h, st.n_sub, self._work, self._peak, self._R,
-                          st.C, st.sel, st.noise_std, self._noise, self._t_taken, self._obs,
-                          self._comp, self._status)
+        # the same three compiled calls as the batched env (map_actions, the kernel,
+        # post_step), so that single and batched trajectories agree bit for bit
+        bad = map_actions(A, st.discrete, st.torque_levels, st.per_axle, st.per_section,
+                          st.max_torque_nm, self._device, self._mask, self._Mcmd, self._mag)
+        if bad < 0:
+            self._t_taken[0] = advance(self._S[0], self._Mcmd[0], self._mag[0], self._P[0], st.h,
+                                       st.n_sub, self._work[0], self._peak[0])
+            post_step(self._S, self._P, self._Mcmd, self._mag, self._R, st.C, st.sel,
+                      st.noise_std, self._noise, self._t_taken, self._mask, False, self._obs,
+                      self._comp, self._status)
         if bad >= 0:
             raise ValueError(f"invalid action {action!r}: "
                              + ("entries must be integers in the MultiDiscrete ranges "

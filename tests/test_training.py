@@ -121,3 +121,21 @@ def test_train_cli_rejects_bad_values(capsys):
     with pytest.raises(SystemExit):
         main(["train", "--algo", "dqn"])
     assert main(["train", "--scenario", "nowhere", "--timesteps", "10"]) == 2
+
+
+def test_compare_runs_end_to_end_on_a_saved_model(trained, tmp_path, capsys):
+    from train.cli import main
+
+    _, path = trained
+    rc = main(["compare", "--model", str(path), "--episodes", "1", "--workers", "1",
+               "--out", str(tmp_path)])
+    assert rc == 0
+    out = capsys.readouterr().out
+    for pol in ("| ppo |", "| fixed:1147 |", "| fixed:1147+magnet |", "| best-fixed |",
+                "| best-fixed+magnet |", "| slip |", "| oracle |"):
+        assert pol in out
+    for f in ("results.csv", "results.md", "results.json", "episodes.csv", "stop_vs_slope.png",
+              "trajectories_paper-stage2.png"):
+        assert (tmp_path / f).stat().st_size > 0
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["oracle"]["all"]["episodes"] == 11  # slopes 0, 5, ..., 50
