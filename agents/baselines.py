@@ -27,7 +27,7 @@ import numpy as np
 from envs.physics import model as M
 from envs.physics.integrators import advance
 from envs.physics.params import (P_A, P_B, P_C_N13, P_I_g, P_I_w1, P_I_w2, P_M_max, P_kA, P_kS,
-                                 P_mu0, P_r, P_v_eps, P_v_stop, P_w_x, pack)
+                                 P_mu0, P_r, P_v_eps, P_w_x, pack)
 from envs.scenarios import BRAKING_PATH_LIMIT_M, Scenario, make_scenario
 
 from .base import BasePolicy
@@ -127,8 +127,9 @@ class FixedTorque(BasePolicy):
 # ---------------------------------------------------------------------------
 @nb.njit(cache=True)
 def _fixed_run(p: np.ndarray, s0: np.ndarray, torque: float, magnet: bool, t_end: float,
-               x_max: float) -> tuple[bool, float, bool, float]:
-    """One constant-torque run: (stopped, distance m, locked, max slip), slip checked every 10 ms.
+               x_max: float, h: float, n: int) -> tuple[bool, float, bool, float]:
+    """One constant-torque run: (stopped, distance m, locked, max slip), slip checked every
+    `n` physics steps of `h` s.
 
     Stops early at a lock-up (the run can no longer count) or beyond `x_max`.
     """
@@ -140,8 +141,6 @@ def _fixed_run(p: np.ndarray, s0: np.ndarray, torque: float, magnet: bool, t_end
     acc = np.empty(M.NQ)
     act = np.empty(6)
     aux = np.empty(M.NA)
-    h = 1e-3
-    n = 10
     t = 0.0
     max_slip = 0.0
     while t < t_end:
@@ -162,10 +161,19 @@ def _fixed_run(p: np.ndarray, s0: np.ndarray, torque: float, magnet: bool, t_end
 
 @nb.njit(cache=True, parallel=True)
 def _fixed_runs(p: np.ndarray, s0: np.ndarray, torques: np.ndarray, magnet: bool, t_end: float,
-                x_max: float, stopped: np.ndarray, dist: np.ndarray, locked: np.ndarray) -> None:
+                x_max: float, h: float, n: int, stopped: np.ndarray, dist: np.ndarray,
+                locked: np.ndarray) -> None:
     for j in nb.prange(torques.shape[0]):
-        st, d, lk, _ = _fixed_run(p, s0, torques[j], magnet, t_end, x_max)
+        st, d, lk, _ = _fixed_run(p, s0, torques[j], magnet, t_end, x_max, h, n)
         stopped[j], dist[j], locked[j] = st, d, lk
+
+
+LOCK_CHECK_S = 0.01  # slip is checked for lock-up this often in the kernel runs, s
+
+
+def _check_steps(h: float) -> tuple[float, int]:
+    """(physics step, steps per lock check) for the model's fixed step `h`."""
+    return float(h), max(1, int(round(LOCK_CHECK_S / h)))
 
 
 @dataclass(frozen=True)
@@ -197,7 +205,9 @@ def best_fixed_torque(scenario: Scenario | str | Mapping[str, Any], magnet: bool
     sc = scenario if isinstance(scenario, Scenario) else make_scenario(scenario)
     if not (math.isfinite(max_torque_nm) and max_torque_nm > 0):
         raise ValueError(f"max_torque_nm must be positive, got {max_torque_nm!r}")
-    p = pack(sc.params())
+    tp = sc.params()
+    p = pack(tp)
+    h, n = _check_steps(tp.numerics.dt_s)
     use_mag = bool(magnet and sc.device_available)
     s0 = M.initial_state(p, sc.speed_m_s)
     all_t: list[np.ndarray] = []
@@ -207,7 +217,7 @@ def best_fixed_torque(scenario: Scenario | str | Mapping[str, Any], magnet: bool
         stopped = np.zeros(len(torques), dtype=np.bool_)
         dist = np.zeros(len(torques))
         locked = np.zeros(len(torques), dtype=np.bool_)
-        _fixed_runs(p, s0, torques, use_mag, t_end, x_max, stopped, dist, locked)
+        _fixed_runs(p, s0, torques, use_mag, t_end, x_max, h, n, stopped, dist, locked)
         all_t.append(torques)
         all_res.append((stopped, dist, locked))
 
@@ -500,22 +510,24 @@ def run_oracle_kernel(scenario: Scenario, dt: float = 0.1, t_end: float = 60.0,
                       max_torque_nm: float = DEFAULT_MAX_TORQUE_NM) -> KernelOutcome:
     """The oracle (single torque, magnet down if fitted) on the kernel at the env's control
     step: whether the scenario can be stopped within 40 m without lock-up at all."""
-    p = pack(scenario.params())
+    tp = scenario.params()
+    p = pack(tp)
+    h, n = _check_steps(tp.numerics.dt_s)
     s = M.initial_state(p, scenario.speed_m_s)
     oracle = Oracle(margin=margin, slip_cap=slip_cap, max_torque_nm=max_torque_nm)
     mag = np.full(4, 1.0 if scenario.device_available else 0.0)
     work, peak = np.zeros(1), np.zeros(4)
     acc, act, aux = np.empty(M.NQ), np.empty(6), np.empty(M.NA)
-    n_sub = max(1, int(round(dt / 0.01)))
+    n_sub = max(1, int(round(dt / (n * h))))
     t, max_slip = 0.0, 0.0
     while t < t_end - 1e-9:
         tq = np.full(2, oracle.command_state(s, p).min())
         for _ in range(n_sub):
-            taken = advance(s, tq, mag, p, 1e-3, 10, work, peak)
+            taken = advance(s, tq, mag, p, h, n, work, peak)
             t += taken
             M.evaluate(s, tq, mag, p, acc, act, aux)
             max_slip = max(max_slip, float(aux[M.A_SLIP:M.A_SLIP + 4].max()))
-            if taken < 0.01 - 1e-12:
+            if taken < n * h - 1e-12:
                 return KernelOutcome(True, float(s[M.IX]), max_slip, t)
         if s[M.IX] > 2 * BRAKING_PATH_LIMIT_M:
             break

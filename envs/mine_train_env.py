@@ -158,8 +158,8 @@ def action_to_torque(a: float, max_torque_nm: float = 2000.0) -> float:
 # ---------------------------------------------------------------------------
 #: reward weights (all >= 0); the components are these times the quantities in docs/env.md
 DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
-    "stop_bonus": 100.0,  # once, on stopping within 40 m
-    "stop_margin": 20.0,  # once, times (40 - stop distance) / 40 on stopping within 40 m
+    "stop_bonus": 100.0,  # once, on stopping within 40 m with no wheel ever locked (success)
+    "stop_margin": 20.0,  # once, times (40 - stop distance) / 40, on success
     "overshoot": 5.0,  # per metre travelled beyond 40 m
     "failure": 100.0,  # once, on a runaway or running past 40 m + margin (plus the
     #                    overshoot weight times the metres left to 40 m + margin)
@@ -173,9 +173,10 @@ REWARD_KEYS: tuple[str, ...] = tuple(DEFAULT_REWARD_WEIGHTS)
 #: randomized training distribution (scenario=None): uniform ranges and uniform choices
 DEFAULT_RANDOMIZATION: dict[str, Any] = {
     "slope_permille": (0.0, 50.0),
-    "mass_t": (30.0, 120.0),
+    "mass_t": (20.0, 250.0),
     "rail": ["dry", "wet", "dirty", "sanded"],
     "speed_m_s": (1.5, 4.5),
+    "device_available": [True, False],  # the policy also learns to brake without the device
 }
 
 # layout of the constants array C of the compiled post-step function
@@ -240,7 +241,7 @@ def post_step(S, P, Mcmd, mag, R, C, sel, noise_std, noise, t_taken, mask, reset
             stopped = dt < C[C_TSTEP] - 1e-12
             x0 = R[b, R_X]
             # reward components (weights C[C_W + j] in REWARD_KEYS order)
-            if stopped and x <= limit:
+            if stopped and x <= limit and R[b, R_LOCKED_EVER] == 0.0 and not locked:
                 comp[b, 0] = C[C_W + 0]
                 comp[b, 1] = C[C_W + 1] * (limit - x) / limit
             comp[b, 2] = -C[C_W + 2] * (max(x - limit, 0.0) - max(x0 - limit, 0.0))

@@ -61,9 +61,8 @@ def test_atomic_writes_keep_the_old_file_on_failure(tmp_path):
     write_text(target, "old")
 
     class Broken:
-        def savefig(self, path, **kwargs):
-            with open(path, "w") as fh:
-                fh.write("partial")
+        def savefig(self, target, **kwargs):
+            target.write(b"partial")  # half a figure, then the failure
             raise RuntimeError("disk full")
 
     png = tmp_path / "fig.png"

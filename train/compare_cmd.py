@@ -39,7 +39,7 @@ def _say(msg: str) -> None:
 def run(args: argparse.Namespace) -> int:
     from .evaluate_cmd import resolve
     from .evaluation import (evaluate, overall_markdown, plot_stop_vs_slope, plot_trajectories,
-                             record_trajectories, summarize, to_markdown, write_reports)
+                             record_trajectories, summarize, write_reports)
 
     if args.timesteps < 1 or args.episodes < 1 or args.workers < 1:
         raise ValueError("--timesteps, --episodes and --workers must be >= 1")

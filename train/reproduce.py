@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
@@ -26,6 +25,7 @@ import numpy as np
 from envs.scenarios import BRAKING_PATH_LIMIT_M, make_scenario
 from envs.simulate import LOCK_SLIP, FixedProgram, Trajectory, simulate
 
+from .files import atomic_savefig, atomic_write
 from .mass import allowable_mass
 from .methodology import methodology_variants, peak_adhesion
 from .sweep import mass_sweep
@@ -58,28 +58,12 @@ METH_LABELS = {
 # ---------------------------------------------------------------------------
 # atomic output
 # ---------------------------------------------------------------------------
-def _atomic(path: Path, write: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_text(path: Path, text: str) -> None:
-    def w(tmp: str) -> None:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(text)
-    _atomic(path, w)
+    atomic_write(path, text)
 
 
 def save_figure(fig: Any, path: Path) -> None:
-    _atomic(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+    atomic_savefig(fig, path, dpi=110)
 
 
 def _figure(*args: Any, **kwargs: Any) -> Any:

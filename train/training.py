@@ -18,7 +18,6 @@ Output folder layout::
 from __future__ import annotations
 
 import json
-import math
 import os
 import pickle
 import shlex
@@ -32,9 +31,9 @@ import numpy as np
 import yaml
 
 from agents.loading import ALGOS, meta_path, stats_path
-from envs.scenarios import SLOPE_SET
 
-from .evaluation import RAILS, default_mode, make_env
+from .evaluation import make_env
+from .files import default_mode
 
 CONFIG_DIR = Path(__file__).with_name("config")
 ENV_ID = "MineTrainBraking-v0"
@@ -57,7 +56,19 @@ def load_hyperparams(algo: str, path: str | os.PathLike | None = None) -> dict[s
         if isinstance(hp.get(key), str):  # RL Zoo writes these as "dict(...)" strings
             hp[key] = eval(hp[key], {"__builtins__": {}}, {"dict": dict, "True": True,  # noqa: S307
                                                             "False": False})
+    for key in ("learning_rate", "clip_range"):
+        if isinstance(hp.get(key), str) and hp[key].startswith("lin_"):  # RL Zoo: linear decay
+            hp[key] = linear_schedule(float(hp[key][4:]))
     return hp
+
+
+def linear_schedule(initial: float):
+    """RL Zoo's ``lin_<value>``: decays linearly from `initial` to 0 over training."""
+
+    def schedule(progress_remaining: float) -> float:
+        return progress_remaining * initial
+
+    return schedule
 
 
 # ---------------------------------------------------------------------------
