@@ -26,8 +26,7 @@ import numpy as np
 
 from envs.physics import model as M
 from envs.physics.integrators import advance
-from envs.physics.params import (P_A, P_B, P_C_N13, P_I_g, P_I_w1, P_I_w2, P_M_max, P_kA, P_kS,
-                                 P_mu0, P_r, P_v_eps, P_w_x, pack)
+from envs.physics.params import (P_I_g, P_I_w1, P_I_w2, P_M_max, P_r, P_w_x, pack)
 from envs.scenarios import BRAKING_PATH_LIMIT_M, Scenario, make_scenario
 
 from .base import BasePolicy
@@ -381,43 +380,6 @@ class SlipController(BasePolicy):
 # ---------------------------------------------------------------------------
 # oracle: the true adhesion peak at every wheel
 # ---------------------------------------------------------------------------
-@nb.njit(cache=True)
-def peak_force(Q: float, V: float, p: np.ndarray, slip_cap: float) -> float:
-    """Largest creep force (N) of the true Polach law at load Q, reference speed V, slip <= cap.
-
-    Golden-section search over log slip in [1e-5, slip_cap] after a coarse grid (the curve
-    is unimodal in slip, so the bracket around the best grid point holds the peak).
-    """
-    if Q <= 0.0:
-        return 0.0
-    mu0, A, B, kA, kS, C = p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13]
-    lo, hi = math.log(1e-5), math.log(slip_cap)
-    n = 24
-    best, jb = -1.0, 0
-    for j in range(n + 1):
-        x = lo + (hi - lo) * j / n
-        F, _ = polach_fn(Q, math.exp(x) * V, V, mu0, A, B, kA, kS, C)
-        if F > best:
-            best, jb = F, j
-    a = lo + (hi - lo) * max(jb - 1, 0) / n
-    b = lo + (hi - lo) * min(jb + 1, n) / n
-    gr = 0.6180339887498949
-    c, d = b - gr * (b - a), a + gr * (b - a)
-    Fc, _ = polach_fn(Q, math.exp(c) * V, V, mu0, A, B, kA, kS, C)
-    Fd, _ = polach_fn(Q, math.exp(d) * V, V, mu0, A, B, kA, kS, C)
-    for _ in range(30):
-        if Fc > Fd:
-            b, d, Fd = d, c, Fc
-            c = b - gr * (b - a)
-            Fc, _ = polach_fn(Q, math.exp(c) * V, V, mu0, A, B, kA, kS, C)
-        else:
-            a, c, Fc = c, d, Fd
-            d = a + gr * (b - a)
-            Fd, _ = polach_fn(Q, math.exp(d) * V, V, mu0, A, B, kA, kS, C)
-    return max(best, Fc, Fd)
-
-
-polach_fn = M.polach
 
 
 @nb.njit(cache=True)
@@ -445,9 +407,8 @@ def oracle_torque(s: np.ndarray, p: np.ndarray, slip_cap: float, margin: float,
         for n in range(2):
             k = 2 * i + n
             vw = s[M.NQ + M.IXW + k]
-            V = math.sqrt(vw * vw + p[P_v_eps] ** 2)
             N = aux[M.A_N + k]
-            Fp = peak_force(N, V, p, slip_cap)
+            Fp = M.peak_creep_force(p, N, vw, slip_cap)[0]
             Tk = margin * r * Fp - r * p[P_w_x] * max(N, 0.0)
             if Tk < best:
                 best = Tk

@@ -176,7 +176,8 @@ DEFAULT_RANDOMIZATION: dict[str, Any] = {
     "mass_t": (20.0, 250.0),
     "rail": ["dry", "wet", "dirty", "sanded"],
     "speed_m_s": (1.5, 4.5),
-    "device_available": [True, False],  # the policy also learns to brake without the device
+    # the device is fitted in 3 of 4 episodes: the policy also learns to brake without it
+    "device_available": [True, True, True, False],
 }
 
 # layout of the constants array C of the compiled post-step function

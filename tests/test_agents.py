@@ -163,3 +163,11 @@ def test_bad_inputs():
         evaluate(["slip"], "slope-0", episodes=0)
     with pytest.raises(ValueError, match="unknown scenario"):
         evaluate(["slip"], "slope-x", episodes=1)
+
+
+def test_parallel_evaluate_equals_serial():
+    kw = dict(scenarios=["slope-20", "slope-40"], episodes=2, seed=3)
+    serial = evaluate(["fixed:1100", "slip"], workers=1, **kw)
+    pooled = evaluate(["fixed:1100", "slip"], workers=2, **kw)
+    assert [(e.policy, e.scenario, e.stop_distance_m, e.distance_m) for e in serial] == \
+           [(e.policy, e.scenario, e.stop_distance_m, e.distance_m) for e in pooled]

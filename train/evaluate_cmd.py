@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from .sweep import BACKENDS
+
 DEFAULT_MODEL = str(Path(__file__).with_name("models") / "ppo_default.zip")
 
 
@@ -25,6 +27,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", default="results/evaluate", help="folder for CSV, markdown, plots")
     p.add_argument("--workers", type=int, default=1, help="worker processes")
+    p.add_argument("--backend", choices=BACKENDS, default="process",
+                   help="parallel backend: a process pool, or Ray (pip install 'minebrake[ray]')")
     p.add_argument("--plot-scenario", default="paper-stage2",
                    help="scenario of the six trajectory panels (paper Fig. 3/4)")
     p.add_argument("--no-plots", action="store_true")
@@ -51,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"\r  evaluated {done}/{total} episodes ({pol})", end="", file=sys.stderr, flush=True)
 
     eps = evaluate(policies, scenarios, args.episodes, args.seed, not args.fixed_rail,
-                   workers=args.workers, progress=progress)
+                   workers=args.workers, progress=progress, backend=args.backend)
     if not args.json:
         print(file=sys.stderr)
     summary = summarize(eps)

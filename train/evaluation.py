@@ -17,9 +17,7 @@ import io
 import json
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
@@ -27,12 +25,11 @@ import numpy as np
 
 from envs.scenarios import BRAKING_PATH_LIMIT_M, Scenario, make_scenario, scenario_set
 
+from .files import atomic_savefig, atomic_write
+
 RAILS = ("dry", "wet", "dirty", "sanded")
 ENV_ID = "MineTrainBraking-v0"
 MAX_EPISODE_STEPS = 600
-
-
-from .files import atomic_savefig, atomic_write, default_mode  # noqa: F401  (re-exported)
 
 
 # ---------------------------------------------------------------------------
@@ -198,52 +195,49 @@ def _run_jobs(spec: str, jobs: list[EpisodeSpec], env_kwargs: Mapping[str, Any] 
     return out
 
 
+def _run_task(task: tuple[str, list[EpisodeSpec], Mapping[str, Any] | None]) -> list[Episode]:
+    """`_run_jobs` on one (policy, episodes, env_kwargs) task: the unit of a parallel sweep."""
+    return _run_jobs(*task)
+
+
 def evaluate(policies: Sequence[str], scenarios: str | Sequence[str] = "slopes",
              episodes: int = 8, seed: int = 0, randomize_rail: bool = True,
              env_kwargs: Mapping[str, Any] | None = None, workers: int = 1,
-             progress: Callable[[int, int, str], None] | None = None) -> list[Episode]:
+             progress: Callable[[int, int, str], None] | None = None,
+             backend: str = "process") -> list[Episode]:
     """Every policy spec on the same episodes; returns one :class:`Episode` per run.
 
-    `workers` > 1 runs chunks in forkserver processes (results are identical).
-    `progress(done, total, policy)` is called after every chunk.
+    `workers` > 1 (or ``backend="ray"``) runs chunks through :func:`train.sweep.parallel_map`
+    (results are identical). `progress(done, total, policy)` is called after every scenario
+    block in-process, and once at the end of a parallel sweep.
     """
     if not policies:
         raise ValueError("no policies given")
     from agents.loading import load_policy
+
+    from .sweep import parallel_map
 
     for spec in policies:  # fail fast on bad names, before any work
         load_policy(spec)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be a positive int, got {workers!r}")
     specs = episode_specs(scenarios, episodes, seed, randomize_rail)
-    chunk = max(1, math.ceil(len(specs) / (4 * workers))) if workers > 1 else len(specs)
-    tasks = [(p, specs[i:i + chunk]) for p in policies for i in range(0, len(specs), chunk)]
     total = len(policies) * len(specs)
-    results: dict[int, list[Episode]] = {}
-    done = 0
-    if workers == 1:
-        for k, (p, jobs) in enumerate(tasks):
-            # one chunk per policy in-process; progress per scenario block
-            out = []
-            for i in range(0, len(jobs), episodes):
-                out.extend(_run_jobs(p, jobs[i:i + episodes], env_kwargs))
-                done += len(jobs[i:i + episodes])
+    if workers == 1 and backend == "process":
+        out: list[Episode] = []
+        for p in policies:  # in-process; progress per scenario block
+            for i in range(0, len(specs), episodes):
+                out.extend(_run_jobs(p, specs[i:i + episodes], env_kwargs))
                 if progress:
-                    progress(done, total, p)
-            results[k] = out
-    else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("forkserver")) as ex:
-            futs = {ex.submit(_run_jobs, p, jobs, env_kwargs): (k, p, len(jobs))
-                    for k, (p, jobs) in enumerate(tasks)}
-            from concurrent.futures import as_completed
-
-            for f in as_completed(futs):
-                k, p, n = futs[f]
-                results[k] = f.result()
-                done += n
-                if progress:
-                    progress(done, total, p)
-    return [ep for k in sorted(results) for ep in results[k]]
+                    progress(len(out), total, p)
+        return out
+    chunk = max(1, math.ceil(len(specs) / (4 * workers)))
+    tasks = [(p, specs[i:i + chunk], env_kwargs) for p in policies
+             for i in range(0, len(specs), chunk)]
+    results = parallel_map(_run_task, tasks, workers=workers, backend=backend)
+    if progress:
+        progress(total, total, policies[-1])
+    return [ep for chunk_eps in results for ep in chunk_eps]
 
 
 # ---------------------------------------------------------------------------

@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from envs.physics.model import polach
-from envs.physics.params import G0, P, RAIL_CONDITIONS, Adhesion, TrainParams, pack
+from envs.physics.model import peak_creep_force
+from envs.physics.params import G0, RAIL_CONDITIONS, Adhesion, TrainParams, pack
 from envs.scenarios import BRAKING_PATH_LIMIT_M
 
 #: (1 + gamma): rotating-mass factor of mine trains; 1000 (1 + gamma) / g = 110 in the
@@ -143,19 +143,7 @@ def peak_adhesion(rail: str | Adhesion = "dirty", wheel_load_n: float = 25000.0,
     q = _num("wheel_load_n", wheel_load_n, 0.0, strict=True)
     v = _num("speed_m_s", speed_m_s, 0.0, strict=True)
     p = pack(dc_replace(params or TrainParams(), adhesion=rail_adhesion(rail)))
-    vref = math.sqrt(v * v + p[P["v_eps"]] ** 2)
-    args = (p[P["mu0"]], p[P["A"]], p[P["B"]], p[P["kA"]], p[P["kS"]], p[P["C_N13"]])
-    us = np.geomspace(1e-6, max(v, 0.1), 4000)
-    f = np.array([polach(q, u, vref, *args)[0] for u in us])
-    k = int(np.argmax(f))
-    lo, hi = us[max(k - 1, 0)], us[min(k + 1, len(us) - 1)]
-    for _ in range(60):  # golden-section refinement of the peak
-        m1, m2 = lo + 0.382 * (hi - lo), lo + 0.618 * (hi - lo)
-        if polach(q, m1, vref, *args)[0] < polach(q, m2, vref, *args)[0]:
-            lo = m1
-        else:
-            hi = m2
-    return float(polach(q, 0.5 * (lo + hi), vref, *args)[0] / q)
+    return float(peak_creep_force(p, q, v)[0] / q)
 
 
 def model_constants(params: TrainParams | None = None) -> dict[str, float]:

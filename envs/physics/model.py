@@ -387,11 +387,17 @@ def rhs(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray) -> np.n
 
 
 @nb.njit(cache=True, error_model="numpy")
-def peak_creep_force(p: np.ndarray, Q: float, v: float) -> tuple[float, float]:
-    """The adhesion limit of one wheel: the largest creep force (N) at load Q and speed v,
-    and the slip velocity (m/s) where it occurs (golden-section search on u in (0, v])."""
+def peak_creep_force(p: np.ndarray, Q: float, v: float, slip_cap: float = 1.0) -> tuple[float, float]:
+    """The adhesion limit of one wheel: the largest creep force (N) at load Q and speed v over
+    relative slips up to `slip_cap`, and the slip velocity (m/s) where it occurs.
+
+    Golden-section search on u in (0, slip_cap V], V = sqrt(v^2 + v_eps^2): at a fixed speed
+    Polach's force rises with the slip to one peak and then falls, so the search is exact.
+    """
+    if Q <= 0.0:
+        return 0.0, 0.0
     V = math.sqrt(v * v + p[P_v_eps] ** 2)
-    lo, hi = 0.0, max(v, 1e-3)
+    lo, hi = 0.0, slip_cap * V
     gr = 0.6180339887498949
     a = hi - gr * (hi - lo)
     b = lo + gr * (hi - lo)
