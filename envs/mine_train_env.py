@@ -2,7 +2,7 @@
 
 The agent commands, every control step (``dt`` = 0.1 s), the braking torque per wheel
 and whether the magnetic rail device is lowered; the 33-equation model of
-:mod:`envs.physics` runs underneath in 1 ms steps of the compiled kernel
+:mod:`envs.physics` runs underneath in 2 ms steps of the compiled kernel
 :func:`envs.physics.integrators.advance`. Goal: stop within 40 m without locking a wheel.
 
 Action layout (``action_type="continuous"``, ``Box(-1, 1, float32)``; see docs/env.md):
@@ -638,15 +638,74 @@ class Sim:
 class MineTrainBrakingEnv(gym.Env):
     """Stop a mine train within 40 m on a downhill slope without wheel lock-up.
 
-    Kwargs (all validated): scenario (None = randomized training distribution, a name
-    such as "paper-stage2" / "slope-20", a config dict or a Scenario), dt (control step,
-    s; a multiple of 1 ms), action_type ("continuous" | "discrete"), per_axle, per_section,
-    torque_levels (discrete), observation ("full" | "sensors"), sensor_noise (std in
-    scaled units; default 0 for full, 0.02 for sensors), reward_weights (partial dict over
-    DEFAULT_REWARD_WEIGHTS), max_torque_nm (per wheel at action +1), randomize (field ->
-    (lo, hi) or list; default DEFAULT_RANDOMIZATION when scenario is None),
-    overshoot_margin_m (end past 40 m + this), runaway_margin_m_s (end above v0 + this),
-    render_mode (None | "rgb_array"). See docs/env.md.
+    ## Description
+    A 10.2 t mine locomotive (ARP10RV) with a string of loaded cars brakes on a downhill
+    slope. Dynamic braking torque is limited by wheel-rail adhesion (Polach's creep law with
+    falling friction): too much torque locks the wheels and the braking force collapses. A
+    magnetic rail device, lowered in 0.8 s, adds 4 kN to each wheel load and 4 kN of pole
+    friction per section. Underneath runs the 33-equation model of `envs.physics`.
+
+    ## Action Space
+    ``Box(-1, 1, (2,), float32)``: [torque command (-1..1 -> 0..max_torque_nm N m per
+    wheel), magnet command (> 0 lower, <= 0 raise)]. ``per_axle`` / ``per_section`` give one
+    torque per axle / one magnet command per section; ``action_type="discrete"`` gives a
+    ``MultiDiscrete`` of the same layout. Finite values outside the box are clipped;
+    NaN, inf or a wrong shape raise ``ValueError``.
+
+    ## Observation Space
+    ``Box(float32)``, each entry the physical value over ``OBS_SCALE``:
+
+    ====  =====================================  ==========
+    idx   observation (``observation="full"``)   scale
+    ====  =====================================  ==========
+    0     speed                                  5 m/s
+    1     braking path so far                    40 m
+    2     distance left to the 40 m limit        40 m
+    3     deceleration (mean over the step)      1 m/s^2
+    4     slope                                  50 per mille
+    5-8   relative slip of wheels 11..22         0.1
+    9-12  normal load of wheels 11..22           25 kN
+    13-16 braking force of wheels 11..22         5 kN
+    17-18 actual torque per wheel, axle 1, 2     2000 N m
+    19    magnet lowering progress (mean)        1
+    20    share of sections on the rail          1
+    21    time                                   60 s
+    22    device available                       1
+    23    trailing mass                          100 t
+    24    adhesion mu0 of the rail               0.5
+    ====  =====================================  ==========
+
+    ``observation="sensors"`` drops slip, load, force and adhesion (a locomotive cannot
+    measure them), adds the wheels' circumferential speeds, and adds Gaussian noise.
+
+    ## Rewards
+    On stopping within 40 m with no wheel ever locked: ``stop_bonus`` (100) plus
+    ``stop_margin`` (20) x (40 - x) / 40; -5 per metre beyond 40 m; -100 (plus the
+    overshoot for the rest of the way) on a runaway or at 40 m + margin; -20 per second with
+    a wheel locked; small penalties for magnet use (0.1 per metre sliding) and torque jumps
+    (0.5 per full range). Each component is in ``info["reward_components"]``;
+    ``info["cost"]`` is 1.0 while a wheel is locked.
+
+    ## Starting State
+    Static equilibrium on the slope at the scenario's speed, wheels rolling, torque 0,
+    magnet raised. ``scenario=None`` draws slope U(0, 50) per mille, mass U(20, 250) t, the
+    rail condition, speed U(1.5, 4.5) m/s and the device (3 in 4) from ``self.np_random``.
+
+    ## Episode End
+    Terminated when the train stops (speed < 0.02 m/s), runs 10 m past the 40 m limit, or
+    runs away (2 m/s above its initial speed); truncated by ``max_episode_steps`` (600 =
+    60 s). ``info`` carries ``stop_distance_m``, ``success``, ``wheel_lock``, ``feasible``.
+
+    ## Arguments
+    scenario (None = randomized, a name such as "paper-stage2" / "slope-20", a config dict
+    or a Scenario), dt (control step, s; a multiple of the 2 ms physics step), action_type,
+    per_axle, per_section, torque_levels, observation, sensor_noise, reward_weights (partial
+    dict over DEFAULT_REWARD_WEIGHTS), max_torque_nm, randomize (field -> (lo, hi) or list),
+    overshoot_margin_m, runaway_margin_m_s, render_mode (None | "rgb_array"). All validated;
+    ``reset(options=...)`` overrides scenario fields per episode. See docs/env.md.
+
+    ## Version History
+    * v0: initial version.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
