@@ -22,7 +22,7 @@ from envs.physics import model as M  # noqa: E402
 from envs.physics.integrators import advance, reference_segment  # noqa: E402
 from envs.physics.params import pack  # noqa: E402
 from envs.scenarios import make_scenario  # noqa: E402
-from envs.simulate import simulate  # noqa: E402
+from envs.simulate import measurements  # noqa: E402
 import warnings  # noqa: E402
 
 warnings.filterwarnings("ignore", category=RuntimeWarning)  # solve_ivp's numerical Jacobian at loose rtol
@@ -58,33 +58,57 @@ def main() -> None:
           f"({wall / n * 1e6:.2f} us per step, one core)")
 
     # 2. speed-up at equal accuracy, the way the env uses the physics: a controller samples
-    #    every 0.1 s, so each integrator restarts at every control step.
-    print("paper-stage2 closed loop (control every 0.1 s), 10 ms samples of v, x, F_11, N_11, eps_11;")
-    print("error = max over samples of |value - truth| / (3 m/s, 30 m, 4500 N, 29000 N, 0.01)")
-    truth = simulate(sc, t_end=20.0, integrator="reference", rtol=1e-10, atol=1e-11)
+    #    every 0.1 s, so each integrator restarts at every control step. Only the
+    #    integration is timed; the states at the control steps are compared afterwards.
+    print("paper-stage2 closed loop (control every 0.1 s); at each control step v, x, F_11, N_11, eps_11;")
+    print("error = max over the steps of |value - truth| / (3 m/s, 30 m, 4500 N, 29000 N, 0.01)")
+    s_init = M.initial_state(p, sc.speed_m_s)
+    n_ctrl = int(round(0.1 / h))
+
+    def loop_fast() -> list[np.ndarray]:
+        s, out = s_init.copy(), []
+        work, peak = np.zeros(1), np.zeros(4)
+        for _ in range(200):
+            taken = advance(s, tq, mg, p, h, n_ctrl, work, peak)
+            out.append(s.copy())
+            if taken < 0.1 - 1e-12:
+                break
+        return out
+
+    def loop_radau(rtol: float) -> list[np.ndarray]:
+        s, out = s_init.copy(), []
+        for _ in range(200):
+            s, _, _, stopped, _ = reference_segment(s, tq, mg, p, 0.1, rtol=rtol, atol=rtol * 1e-2)
+            out.append(s)
+            if stopped:
+                break
+        return out
+
+    def features(states: list[np.ndarray]) -> np.ndarray:
+        rows = []
+        for s in states:
+            m = measurements(s, tq, mg, p)
+            rows.append((m["v"], m["x"], m["F"][0], m["N"][0], m["slip"][0]))
+        return np.array(rows)
+
     scale = np.array([3.0, 30.0, 4500.0, 29000.0, 0.01])
+    truth = features(loop_radau(1e-10))
 
-    def features(tr) -> np.ndarray:
-        n = min(len(tr.t), len(truth.t))
-        return np.column_stack([tr.v[:n], tr.x[:n], tr.F[:n, 0], tr.N[:n, 0], tr.slip[:n, 0]]), n
+    def error(states: list[np.ndarray]) -> float:
+        f = features(states)
+        n = min(len(f), len(truth)) - 1  # the last row is the (interpolated) stop
+        return float(np.max(np.abs(f[:n] - truth[:n]) / scale))
 
-    ref_f, _ = features(truth)
-
-    def error(tr) -> float:
-        f, n = features(tr)
-        return float(np.max(np.abs(f - ref_f[:n]) / scale))
-
-    fast_tr = simulate(sc, t_end=20.0)
-    err_fast = error(fast_tr)
-    t_fast = best_of(lambda: simulate(sc, t_end=20.0))
-    print(f"  fast kernel, h = {h * 1e3:g} ms: error {err_fast:.1e}, {t_fast * 1e3:.0f} ms "
-          f"(stop at {fast_tr.summary()['stop_distance_m']:.4f} m; truth {truth.summary()['stop_distance_m']:.4f} m)")
+    err_fast = error(loop_fast())
+    t_fast = best_of(loop_fast)
+    print(f"  fast kernel, h = {h * 1e3:g} ms: error {err_fast:.1e}, {t_fast * 1e3:.1f} ms "
+          f"({t_fast / len(truth) * 1e6:.0f} us per control step)")
     matched = None
     for rtol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7):
         t0 = time.perf_counter()
-        tr = simulate(sc, t_end=20.0, integrator="reference", rtol=rtol, atol=rtol * 1e-2)
+        states = loop_radau(rtol)
         wall = time.perf_counter() - t0
-        err = error(tr)
+        err = error(states)
         print(f"  solve_ivp Radau rtol {rtol:.0e}: error {err:.1e}, {wall * 1e3:.0f} ms "
               f"({wall / t_fast:,.0f}x the fast kernel)")
         if matched is None and err <= err_fast:
@@ -94,7 +118,6 @@ def main() -> None:
               f"accurate as the fast kernel): {matched[1] / t_fast:,.0f}x")
 
     # 3. one long open-loop integration (no restarts), for comparison
-    s_init = M.initial_state(p, sc.speed_m_s)
     x_true = reference_segment(s_init, tq, mg, p, 40.0, rtol=1e-11, atol=1e-12)[0][M.IX]
 
     def fast_run() -> float:
