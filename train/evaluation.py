@@ -23,31 +23,22 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from envs.registration import ENV_ID
 from envs.scenarios import BRAKING_PATH_LIMIT_M, Scenario, make_scenario, scenario_set
 
 from .files import atomic_savefig, atomic_write
 
 RAILS = ("dry", "wet", "dirty", "sanded")
-ENV_ID = "MineTrainBraking-v0"
-MAX_EPISODE_STEPS = 600
 
 
 # ---------------------------------------------------------------------------
 # envs and episodes
 # ---------------------------------------------------------------------------
 def make_env(scenario: Any = None, **kwargs: Any) -> Any:
-    """`gym.make("MineTrainBraking-v0", ...)` (falls back to the class + TimeLimit when the
-    id is not registered yet)."""
+    """`gym.make("MineTrainBraking-v0", scenario=scenario, **kwargs)`."""
     import gymnasium as gym
 
-    import envs  # noqa: F401  (registers the id)
-
-    if ENV_ID in gym.registry:
-        return gym.make(ENV_ID, scenario=scenario, **kwargs)
-    from envs.mine_train_env import MineTrainBrakingEnv
-
-    return gym.wrappers.TimeLimit(MineTrainBrakingEnv(scenario=scenario, **kwargs),
-                                  MAX_EPISODE_STEPS)
+    return gym.make(ENV_ID, scenario=scenario, **kwargs)
 
 
 @dataclass

@@ -31,12 +31,12 @@ import numpy as np
 import yaml
 
 from agents.loading import ALGOS, meta_path, stats_path
+from envs.registration import ENV_ID
 
 from .evaluation import make_env
 from .files import default_mode
 
 CONFIG_DIR = Path(__file__).with_name("config")
-ENV_ID = "MineTrainBraking-v0"
 #: keys of the yaml that are not algorithm constructor arguments
 _NON_ALGO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "env_kwargs", "eval_freq",
                   "n_eval_envs", "checkpoint_freq", "torch_threads", "numba_threads")
