@@ -10,6 +10,9 @@ import argparse
 import importlib
 import sys
 
+#: packages of the optional `rl` extra; a command that needs one says how to install it
+RL_MODULES = ("torch", "stable_baselines3", "tensorboard", "tqdm", "rich")
+
 COMMANDS = [
     "train.simulate_cmd",
     "train.train_cmd",
@@ -35,6 +38,12 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except (ValueError, TypeError) as exc:  # bad input: a clear message, no traceback
         print(f"minebrake {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        if exc.name not in RL_MODULES:
+            raise
+        print(f"minebrake {args.command}: error: needs the RL stack ({exc.name} is missing): "
+              "pip install -e '.[rl]'", file=sys.stderr)
         return 2
 
 
