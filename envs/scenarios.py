@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import asdict, dataclass, fields
+from dataclasses import replace as dc_replace
 from typing import Any, Mapping
 
 import numpy as np
@@ -59,8 +60,6 @@ class Scenario:
             track={"slope_permille": self.slope_permille, "curve_radius_m": self.curve_radius_m},
             cars={"mass_kg": self.mass_t * 1000.0},
         )
-        from dataclasses import replace as dc_replace
-
         p = dc_replace(p, adhesion=self.adhesion())
         validate(p)
         return p
