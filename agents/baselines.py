@@ -28,10 +28,10 @@ from envs.physics import model as M
 from envs.physics.integrators import advance
 from envs.physics.params import (P_I_g, P_I_w1, P_I_w2, P_M_max, P_r, P_w_x, pack)
 from envs.scenarios import BRAKING_PATH_LIMIT_M, Scenario, make_scenario
+from envs.simulate import LOCK_SLIP
 
 from .base import BasePolicy
 
-LOCK_SLIP = 0.5  # = envs.simulate.LOCK_SLIP: a wheel is locked while its relative slip exceeds this
 DEFAULT_MAX_TORQUE_NM = 2000.0  # the env's default max_torque_nm (action +1)
 
 
@@ -125,7 +125,7 @@ class FixedTorque(BasePolicy):
 # best fixed torque: batched search over the compiled kernel
 # ---------------------------------------------------------------------------
 @nb.njit(cache=True)
-def _fixed_run(p: np.ndarray, s0: np.ndarray, torque: float, magnet: bool, t_end: float,
+def fixed_torque_run(p: np.ndarray, s0: np.ndarray, torque: float, magnet: bool, t_end: float,
                x_max: float, h: float, n: int) -> tuple[bool, float, bool, float]:
     """One constant-torque run: (stopped, distance m, locked, max slip), slip checked every
     `n` physics steps of `h` s.
@@ -163,7 +163,7 @@ def _fixed_runs(p: np.ndarray, s0: np.ndarray, torques: np.ndarray, magnet: bool
                 x_max: float, h: float, n: int, stopped: np.ndarray, dist: np.ndarray,
                 locked: np.ndarray) -> None:
     for j in nb.prange(torques.shape[0]):
-        st, d, lk, _ = _fixed_run(p, s0, torques[j], magnet, t_end, x_max, h, n)
+        st, d, lk, _ = fixed_torque_run(p, s0, torques[j], magnet, t_end, x_max, h, n)
         stopped[j], dist[j], locked[j] = st, d, lk
 
 

@@ -27,8 +27,8 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from agents.baselines import fixed_torque_run
 from envs.physics import model as M
-from envs.physics.integrators import advance
 from envs.physics.params import P_F_m, RAIL_CONDITIONS, pack
 from envs.scenarios import BRAKING_PATH_LIMIT_M, MASS_RANGE_T, Scenario, make_scenario
 from envs.simulate import LOCK_SLIP, FixedProgram, simulate
@@ -76,22 +76,12 @@ def run_fixed(sc: Scenario, torque_nm: float, magnet: bool, pole_friction: bool 
         return _outcome(tr.stopped, float(tr.x[-1]), float(np.max(tr.slip)), float(torque_nm))
     p = pack(sc.params())
     p[P_F_m] = 0.0
-    s = M.initial_state(p, sc.speed_m_s)
-    tq, mg = np.full(2, float(torque_nm)), np.ones(4)
-    work, peak = np.zeros(1), np.zeros(4)
-    acc, act, aux = np.empty(M.NQ), np.empty(6), np.empty(M.NA)
     h = sc.params().numerics.dt_s
     n = max(1, int(round(DT_OUT_S / h)))  # slip sampled as in the simulate() runs
-    t, max_slip, stopped = 0.0, 0.0, False
-    while t < T_END_S and s[M.IX] <= BRAKING_PATH_LIMIT_M:
-        taken = advance(s, tq, mg, p, h, n, work, peak)
-        t += taken
-        M.evaluate(s, tq, mg, p, acc, act, aux)
-        max_slip = max(max_slip, float(np.max(aux[M.A_SLIP:M.A_SLIP + 4])))
-        if taken < n * h - 1e-12:
-            stopped = True
-            break
-    return _outcome(stopped, float(s[M.IX]), max_slip, float(torque_nm))
+    stopped, dist, _, max_slip = fixed_torque_run(p, M.initial_state(p, sc.speed_m_s),
+                                                  float(torque_nm), True, T_END_S,
+                                                  BRAKING_PATH_LIMIT_M, h, n)
+    return _outcome(stopped, dist, max_slip, float(torque_nm))
 
 
 class Runner:
