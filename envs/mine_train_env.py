@@ -45,7 +45,7 @@ from .physics.integrators import advance
 from .physics.model import peak_creep_force
 from .physics.params import (
     NP, P_F_m, P_I_g, P_I_w1, P_I_w2, P_M_max, P_N_F, P_cos_a, P_g, P_m_c, P_m_loco, P_m_w, P_m_bz, P_mu0, P_r, P_rate_M, P_sin_a, P_t_low, P_tau_M,
-    P_w_R, P_w_v, P_w_x, TrainParams, pack,
+    P_w_R, P_w_v, P_w_x, TrainParams, check_number, pack,
 )
 from .scenarios import (
     BRAKING_PATH_LIMIT_M, DEFAULT_CONFIG, Scenario, make_scenario, validate_config,
@@ -378,13 +378,7 @@ def estimate_stop_distance(p, v0, max_torque, use_magnet):
 # Configuration
 # ---------------------------------------------------------------------------
 def _positive(name: str, value: Any, hi: float = math.inf, allow_zero: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name} must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v) or v < 0.0 or (v == 0.0 and not allow_zero) or v > hi:
-        raise ValueError(f"{name} must be {'>= 0' if allow_zero else '> 0'} and <= {hi}, "
-                         f"got {value!r}")
-    return v
+    return check_number(name, value, 0.0, hi, strict_lo=not allow_zero)
 
 
 def validate_reward_weights(weights: Mapping[str, Any] | None) -> dict[str, float]:

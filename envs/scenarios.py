@@ -15,7 +15,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .physics.params import RAIL_CONDITIONS, SLOPE_RANGE_PERMILLE, Adhesion, TrainParams, validate
+from .physics.params import (RAIL_CONDITIONS, SLOPE_RANGE_PERMILLE, Adhesion, TrainParams,
+                             check_number, validate)
 
 BRAKING_PATH_LIMIT_M = 40.0  # mine safety standard: freight trains stop within 40 m
 
@@ -73,14 +74,7 @@ class Scenario:
 
 
 def _number(key: str, value: Any, lo: float, hi: float, allow_inf: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"scenario field {key!r} must be a number, got {value!r}")
-    v = float(value)
-    if math.isnan(v) or (math.isinf(v) and not allow_inf):
-        raise ValueError(f"scenario field {key!r} must be finite, got {value!r}")
-    if not (lo <= v <= hi) and not (allow_inf and math.isinf(v) and v > 0):
-        raise ValueError(f"scenario field {key!r}={value!r} is outside [{lo}, {hi}]")
-    return v
+    return check_number(f"scenario field {key!r}", value, lo, hi, allow_inf=allow_inf)
 
 
 def _rail(value: Any) -> str | tuple[tuple[str, float], ...]:

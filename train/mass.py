@@ -74,9 +74,10 @@ def run_fixed(sc: Scenario, torque_nm: float, magnet: bool, pole_friction: bool 
         tr = simulate(sc, FixedProgram(torque_nm, use_mag), t_end=T_END_S,
                       max_distance_m=BRAKING_PATH_LIMIT_M, dt_out=DT_OUT_S)
         return _outcome(tr.stopped, float(tr.x[-1]), float(np.max(tr.slip)), float(torque_nm))
-    p = pack(sc.params())
+    tp = sc.params()
+    p = pack(tp)
     p[P_F_m] = 0.0
-    h = sc.params().numerics.dt_s
+    h = tp.numerics.dt_s
     n = max(1, int(round(DT_OUT_S / h)))  # slip sampled as in the simulate() runs
     stopped, dist, _, max_slip = fixed_torque_run(p, M.initial_state(p, sc.speed_m_s),
                                                   float(torque_nm), True, T_END_S,

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from envs.physics.model import peak_creep_force
-from envs.physics.params import G0, RAIL_CONDITIONS, Adhesion, TrainParams, pack
+from envs.physics.params import G0, RAIL_CONDITIONS, Adhesion, TrainParams, check_number, pack
 from envs.scenarios import BRAKING_PATH_LIMIT_M
 
 #: (1 + gamma): rotating-mass factor of mine trains; 1000 (1 + gamma) / g = 110 in the
@@ -61,14 +61,7 @@ class MethodologyResult:
 
 
 def _num(name: str, value: Any, lo: float | None = None, strict: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name} must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if lo is not None and (v <= lo if strict else v < lo):
-        raise ValueError(f"{name} must be {'>' if strict else '>='} {lo}, got {value!r}")
-    return v
+    return check_number(name, value, lo, strict_lo=strict)
 
 
 def methodology_mass(slope_permille: float, *, psi: float, speed_m_s: float = 3.0,

@@ -270,17 +270,25 @@ def pack(p: TrainParams) -> np.ndarray:
 SLOPE_RANGE_PERMILLE = (0.0, 50.0)  # SOU 10.1.001.85790.007: tracks of 5..50 per mille (and level)
 
 
+def check_number(name: str, value: Any, lo: float | None = None, hi: float | None = None,
+                 strict_lo: bool = False, allow_inf: bool = False) -> float:
+    """`value` as a float; TypeError unless a real number, ValueError naming `name` unless
+    finite (or +inf with `allow_inf`) and within [lo, hi] (lo excluded with `strict_lo`)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise TypeError(f"{name} must be a number, got {value!r}")
+    v = float(value)
+    if math.isnan(v) or (math.isinf(v) and not (allow_inf and v > 0)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if lo is not None and (v <= lo if strict_lo else v < lo):
+        raise ValueError(f"{name} must be {'>' if strict_lo else '>='} {lo}, got {value!r}")
+    if hi is not None and v > hi and not math.isinf(v):
+        raise ValueError(f"{name} must be <= {hi}, got {value!r}")
+    return v
+
+
 def _check(group: str, name: str, value: Any, lo: float | None = 0.0, hi: float | None = None,
            strict_lo: bool = True, allow_inf: bool = False) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise TypeError(f"{group}.{name} must be a number, got {value!r}")
-    v = float(value)
-    if math.isnan(v) or (math.isinf(v) and not allow_inf):
-        raise ValueError(f"{group}.{name} must be finite, got {value!r}")
-    if lo is not None and (v <= lo if strict_lo else v < lo):
-        raise ValueError(f"{group}.{name} must be {'>' if strict_lo else '>='} {lo}, got {value!r}")
-    if hi is not None and v > hi:
-        raise ValueError(f"{group}.{name} must be <= {hi}, got {value!r}")
+    check_number(f"{group}.{name}", value, lo, hi, strict_lo, allow_inf)
 
 
 def validate(p: TrainParams) -> None:
