@@ -1,12 +1,15 @@
 """Braking controllers with one interface (SB3's ``predict``): baselines and loaded models.
 
-`load_policy(spec, env=None)` turns a baseline name (``fixed:<Nm>[+magnet]``,
-``best-fixed[+magnet]``, ``slip``, ``oracle``) or a saved model path into a Policy.
+`parse_spec(spec)` is the one grammar of policy specs (``fixed:<Nm>[+magnet|+load]``,
+``best-fixed[+magnet|+load]``, ``slip``, ``oracle``, ``default``, a model path);
+`load_policy(spec, env=None)` turns a spec into a Policy. `best_fixed_torque` and
+`fixed_run` are the one lock-threshold search and the one constant-torque run.
 """
 
 from .base import BasePolicy, Policy
-from .baselines import BestFixed, FixedTorque, Oracle, SlipController, best_fixed_torque, feasible
-from .loading import load_policy
+from .baselines import (BestFixed, FixedTorque, Oracle, SlipController, best_fixed_torque, feasible,
+                        fixed_run)
+from .loading import PolicySpec, load_policy, parse_spec
 
 __all__ = ["BasePolicy", "Policy", "BestFixed", "FixedTorque", "Oracle", "SlipController",
-           "best_fixed_torque", "feasible", "load_policy"]
+           "best_fixed_torque", "feasible", "fixed_run", "PolicySpec", "load_policy", "parse_spec"]

@@ -1,14 +1,20 @@
 """Baseline braking controllers with the SB3 ``predict`` interface (see `agents.base`).
 
 * :class:`FixedTorque` - the paper's programs: a constant torque, magnet off or on.
-* :class:`BestFixed` - the constant torque that stops a scenario shortest without lock-up,
-  found by a batched search over the compiled simulator (cached per scenario).
+* :class:`BestFixed` - the constant torque that stops a scenario shortest without lock-up:
+  the lock threshold of :func:`best_fixed_torque` (cached per scenario).
 * :class:`SlipController` - classic wheel-slide protection from the observation only:
   regulates the largest measured slip toward a set point near the adhesion peak and lowers
   the magnet when the slope or the slip calls for it.
 * :class:`Oracle` - knows the true adhesion law and the true wheel loads, and commands on
   each axle the torque that holds its weaker wheel at the peak of the creep curve (with
   slip capped below the lock threshold); the magnet is lowered whenever it is fitted.
+
+The one constant-torque run and the one lock-threshold search of the project are
+:func:`fixed_run` and :func:`best_fixed_torque` (the compiled code is `envs.physics.runs`,
+the definition - horizon, lock check, tolerance - is :data:`RUN_T_END_S`,
+:data:`RUN_CHECK_S`, :data:`SEARCH_TOL_NM` and the rules of `envs.rules`). `best-fixed` in
+`evaluate`, in `mass` and in `reproduce` all go through them.
 
 Each controller has a *physical core* (``command(...) -> (torque per axle N m, magnet)``)
 that `envs.simulate.simulate` can drive directly, and an env-facing ``predict`` that decodes
@@ -21,18 +27,24 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-import numba as nb
 import numpy as np
 
-from envs.physics import model as M
-from envs.physics.integrators import advance
-from envs.physics.params import (P_I_g, P_I_w1, P_I_w2, P_M_max, P_r, P_w_x, pack)
-from envs.scenarios import BRAKING_PATH_LIMIT_M, Scenario, make_scenario
-from envs.simulate import LOCK_SLIP
+from envs.physics import oracle as physics_oracle
+from envs.physics import runs
+from envs.physics.params import TrainParams
+from envs.rules import BRAKING_PATH_LIMIT_M, LOCK_SLIP, MAX_TORQUE_NM, is_success
+from envs.scenarios import Scenario, make_scenario
 
 from .base import BasePolicy
 
-DEFAULT_MAX_TORQUE_NM = 2000.0  # the env's default max_torque_nm (action +1)
+#: The one constant-torque run: its horizon (s), how far it runs (m: twice the 40 m path, so
+#: that a lock-up soon after a failed stop still counts) and how often it checks the slip
+#: for lock-up (s; a lock-up persists for seconds). It also ends at the stop and at a lock-up.
+RUN_T_END_S = 120.0
+RUN_X_MAX_M = 2 * BRAKING_PATH_LIMIT_M
+RUN_CHECK_S = 0.05
+#: The one lock-threshold search: the best fixed torque is found to this, N m.
+SEARCH_TOL_NM = 1.0
 
 
 # ---------------------------------------------------------------------------
@@ -102,7 +114,7 @@ class FixedTorque(BasePolicy):
     """Constant torque per wheel (N m) and a constant magnet command: the paper's programs."""
 
     def __init__(self, torque_nm: float, magnet: bool = False, *, action_dim: int = 2,
-                 max_torque_nm: float = DEFAULT_MAX_TORQUE_NM) -> None:
+                 max_torque_nm: float = MAX_TORQUE_NM) -> None:
         super().__init__(action_dim)
         t = float(torque_nm)
         if not math.isfinite(t) or t < 0 or t > max_torque_nm:
@@ -122,138 +134,65 @@ class FixedTorque(BasePolicy):
 
 
 # ---------------------------------------------------------------------------
-# best fixed torque: batched search over the compiled kernel
+# the one constant-torque run and the one lock-threshold search
 # ---------------------------------------------------------------------------
-@nb.njit(cache=True)
-def fixed_torque_run(p: np.ndarray, s0: np.ndarray, torque: float, magnet: bool, t_end: float,
-               x_max: float, h: float, n: int) -> tuple[bool, float, bool, float]:
-    """One constant-torque run: (stopped, distance m, locked, max slip), slip checked every
-    `n` physics steps of `h` s.
-
-    Stops early at a lock-up (the run can no longer count) or beyond `x_max`.
-    """
-    s = s0.copy()
-    Mcmd = np.array([torque, torque])
-    mag = np.full(4, 1.0 if magnet else 0.0)
-    work = np.zeros(1)
-    peak = np.zeros(4)
-    acc = np.empty(M.NQ)
-    act = np.empty(6)
-    aux = np.empty(M.NA)
-    t = 0.0
-    max_slip = 0.0
-    while t < t_end:
-        taken = advance(s, Mcmd, mag, p, h, n, work, peak)
-        t += taken
-        M.evaluate(s, Mcmd, mag, p, acc, act, aux)
-        for k in range(4):
-            if aux[M.A_SLIP + k] > max_slip:
-                max_slip = aux[M.A_SLIP + k]
-        if max_slip > LOCK_SLIP:
-            return False, s[M.IX], True, max_slip
-        if taken < n * h - 1e-12:
-            return True, s[M.IX], False, max_slip
-        if s[M.IX] > x_max:
-            break
-    return False, s[M.IX], False, max_slip
+def run_params(scenario: Scenario, pole_friction: bool = True) -> TrainParams:
+    """The model parameters of `scenario`; ``pole_friction=False`` is the load-only device
+    (the ``+load`` variants): the lowered sections add the wheel load N_F, their pole shoes
+    do not brake (``MagnetDevice.pole_shoe_braking = 0``)."""
+    tp = scenario.params()
+    return tp if pole_friction else tp.replace(magnet={"pole_shoe_braking": 0.0})
 
 
-@nb.njit(cache=True, parallel=True)
-def _fixed_runs(p: np.ndarray, s0: np.ndarray, torques: np.ndarray, magnet: bool, t_end: float,
-                x_max: float, h: float, n: int, stopped: np.ndarray, dist: np.ndarray,
-                locked: np.ndarray) -> None:
-    for j in nb.prange(torques.shape[0]):
-        st, d, lk, _ = fixed_torque_run(p, s0, torques[j], magnet, t_end, x_max, h, n)
-        stopped[j], dist[j], locked[j] = st, d, lk
+def fixed_run(scenario: Scenario, torque_nm: float, magnet: bool, *, pole_friction: bool = True,
+              t_end_s: float = RUN_T_END_S, check_s: float = RUN_CHECK_S,
+              hold_s: float = math.inf) -> runs.FixedRun:
+    """A constant-torque run of `scenario` (`envs.physics.runs.fixed_run`) that ends at the
+    first lock-up, at the stop, past :data:`RUN_X_MAX_M` or at the horizon; magnet only if the
+    device is fitted. `hold_s`: end that long after the torque ramp (Fig. 5's runs)."""
+    return runs.fixed_run(run_params(scenario, pole_friction), scenario.speed_m_s, torque_nm,
+                          bool(magnet and scenario.device_available),
+                          x_max_m=RUN_X_MAX_M, t_end_s=t_end_s, check_s=check_s,
+                          hold_s=hold_s)
 
 
-LOCK_CHECK_S = 0.01  # slip is checked for lock-up this often in the kernel runs, s
-
-
-def _check_steps(h: float) -> tuple[float, int]:
-    """(physics step, steps per lock check) for the model's fixed step `h`."""
-    return float(h), max(1, int(round(LOCK_CHECK_S / h)))
-
-
-@dataclass(frozen=True)
-class FixedSearchResult:
-    """The outcome of :func:`best_fixed_torque` for one scenario and magnet setting."""
-
-    torque_nm: float
-    stopped: bool
-    stop_distance_m: float | None
-    lock_free_max_nm: float  # largest torque found without lock-up
-    runs: int
-
-
-def _score(stopped: np.ndarray, dist: np.ndarray, locked: np.ndarray) -> np.ndarray:
-    """Lower is better: locked runs worst, then runs that never stopped, then by distance."""
-    return np.where(locked, 1e9, np.where(stopped, dist, 1e6 + 0.0 * dist))
+def run_success(run: runs.FixedRun) -> bool:
+    """The success rule (`envs.rules.is_success`) on a constant-torque run."""
+    return bool(is_success(run.stopped, run.distance_m, run.locked))
 
 
 def best_fixed_torque(scenario: Scenario | str | Mapping[str, Any], magnet: bool,
-                      max_torque_nm: float = DEFAULT_MAX_TORQUE_NM, t_end: float = 60.0,
-                      x_max: float = 80.0, tol_nm: float = 2.0) -> FixedSearchResult:
-    """The constant torque in [0, max_torque_nm] that stops `scenario` shortest without lock-up.
+                      max_torque_nm: float = MAX_TORQUE_NM, *, pole_friction: bool = True,
+                      tol_nm: float = SEARCH_TOL_NM, t_end_s: float = RUN_T_END_S,
+                      check_s: float = RUN_CHECK_S, hold_s: float = math.inf,
+                      hint_nm: float | None = None) -> runs.Threshold:
+    """The constant torque in [0, max_torque_nm] that stops `scenario` shortest without
+    lock-up: the lock threshold (`envs.physics.runs.lock_threshold`) of :func:`fixed_run`.
 
-    A grid over the whole range, then finer grids between the largest lock-free torque
-    and the smallest locking one (stop distance falls with torque until the wheels lock),
-    until the bracket is below `tol_nm`. Runs that never stop rank after every stopped run;
-    among them the largest lock-free torque (the strongest braking) wins.
+    Without lock-up the stop shortens as the torque rises, so the shortest lock-free stop is
+    at the largest lock-free torque; a train that stops nowhere within 40 m gets the
+    strongest lock-free braking. `hint_nm` (a nearby threshold) only saves runs.
     """
     sc = scenario if isinstance(scenario, Scenario) else make_scenario(scenario)
-    if not (math.isfinite(max_torque_nm) and max_torque_nm > 0):
-        raise ValueError(f"max_torque_nm must be positive, got {max_torque_nm!r}")
-    tp = sc.params()
-    p = pack(tp)
-    h, n = _check_steps(tp.numerics.dt_s)
-    use_mag = bool(magnet and sc.device_available)
-    s0 = M.initial_state(p, sc.speed_m_s)
-    all_t: list[np.ndarray] = []
-    all_res: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-
-    def run(torques: np.ndarray) -> None:
-        stopped = np.zeros(len(torques), dtype=np.bool_)
-        dist = np.zeros(len(torques))
-        locked = np.zeros(len(torques), dtype=np.bool_)
-        _fixed_runs(p, s0, torques, use_mag, t_end, x_max, h, n, stopped, dist, locked)
-        all_t.append(torques)
-        all_res.append((stopped, dist, locked))
-
-    run(np.linspace(0.0, max_torque_nm, 17))
-    for _ in range(6):
-        t = np.concatenate(all_t)
-        lk = np.concatenate([r[2] for r in all_res])
-        if not lk.any():
-            break
-        lo = t[~lk].max() if (~lk).any() else 0.0
-        hi = t[lk][t[lk] > lo].min()
-        if hi - lo <= tol_nm:
-            break
-        run(np.linspace(lo, hi, 10)[1:-1])
-    t = np.concatenate(all_t)
-    st = np.concatenate([r[0] for r in all_res])
-    d = np.concatenate([r[1] for r in all_res])
-    lk = np.concatenate([r[2] for r in all_res])
-    score = _score(st, d, lk)
-    # among equal scores (never stopped) prefer the strongest lock-free torque
-    order = np.lexsort((-t, score))
-    j = order[0]
-    free = t[~lk]
-    return FixedSearchResult(
-        torque_nm=float(t[j]), stopped=bool(st[j]),
-        stop_distance_m=float(d[j]) if st[j] else None,
-        lock_free_max_nm=float(free.max()) if free.size else 0.0, runs=int(t.size))
+    return runs.lock_threshold(run_params(sc, pole_friction), sc.speed_m_s,
+                               bool(magnet and sc.device_available),
+                               x_max_m=RUN_X_MAX_M, t_end_s=t_end_s, check_s=check_s,
+                               tol_nm=tol_nm, max_torque_nm=max_torque_nm, hold_s=hold_s,
+                               hint_nm=hint_nm)
 
 
-_SEARCH_CACHE: dict[tuple, FixedSearchResult] = {}
+_SEARCH_CACHE: dict[tuple, runs.Threshold] = {}
+
+
+def scenario_key(scenario: Scenario) -> tuple:
+    """A hashable key of a scenario's train, track and rail (its config)."""
+    return tuple(sorted((k, repr(v)) for k, v in scenario.config().items()))
 
 
 def cached_best_fixed(scenario: Scenario, magnet: bool,
-                      max_torque_nm: float = DEFAULT_MAX_TORQUE_NM) -> FixedSearchResult:
+                      max_torque_nm: float = MAX_TORQUE_NM) -> runs.Threshold:
     """:func:`best_fixed_torque`, cached per (scenario config, magnet, max torque)."""
-    cfg = scenario.config()
-    key = (tuple(sorted((k, repr(v)) for k, v in cfg.items())), bool(magnet), float(max_torque_nm))
+    key = (scenario_key(scenario), bool(magnet), float(max_torque_nm))
     if key not in _SEARCH_CACHE:
         _SEARCH_CACHE[key] = best_fixed_torque(scenario, magnet, max_torque_nm)
     return _SEARCH_CACHE[key]
@@ -284,11 +223,10 @@ class BestFixed(BasePolicy):
         super().__init__(env_action_dim(env))
         self.magnet = bool(magnet)
         self.env = env
-        self.max_torque_nm = float(max_torque_nm or env_setting(env, "max_torque_nm",
-                                                                DEFAULT_MAX_TORQUE_NM))
+        self.max_torque_nm = float(max_torque_nm or env_setting(env, "max_torque_nm", MAX_TORQUE_NM))
         self.name = "best-fixed" + ("+magnet" if magnet else "")
 
-    def for_scenario(self, scenario: Scenario) -> FixedSearchResult:
+    def for_scenario(self, scenario: Scenario) -> runs.Threshold:
         return cached_best_fixed(scenario, self.magnet, self.max_torque_nm)
 
     def command(self, scenario: Scenario) -> tuple[float, bool]:
@@ -317,7 +255,7 @@ class SlipController(BasePolicy):
 
     def __init__(self, slip_target: float = 0.03, gain_nm: float = 150.0,
                  magnet_slope_permille: float = 5.0, *, action_dim: int = 2,
-                 max_torque_nm: float = DEFAULT_MAX_TORQUE_NM) -> None:
+                 max_torque_nm: float = MAX_TORQUE_NM) -> None:
         super().__init__(action_dim)
         for name, v in (("slip_target", slip_target), ("gain_nm", gain_nm)):
             if not (math.isfinite(v) and v > 0):
@@ -378,44 +316,8 @@ class SlipController(BasePolicy):
 
 
 # ---------------------------------------------------------------------------
-# oracle: the true adhesion peak at every wheel
+# oracle: the true adhesion peak at every wheel (the law: envs.physics.oracle)
 # ---------------------------------------------------------------------------
-
-
-@nb.njit(cache=True)
-def oracle_torque(s: np.ndarray, p: np.ndarray, slip_cap: float, margin: float,
-                  out: np.ndarray) -> None:
-    """Per-axle torque (N m per wheel) that holds the weaker wheel of each axle at its peak.
-
-    Each wheel's peak creep force at its true load and speed, minus the rolling-resistance
-    moment that already brakes it, plus the torque that decelerates the axle's rotating
-    inertia with the body; `margin` (< 1) keeps the wheel on the stable side of the peak.
-    """
-    acc = np.empty(M.NQ)
-    act = np.empty(6)
-    aux = np.empty(M.NA)
-    mag = np.empty(4)
-    for k in range(4):
-        mag[k] = 1.0 if s[M.ILAM + k] > 0.0 else 0.0
-    Mc = np.array([s[M.IM], s[M.IM + 1]])
-    M.evaluate(s, Mc, mag, p, acc, act, aux)
-    r = p[P_r]
-    a_body = -acc[M.IX]  # deceleration, m/s^2
-    I_axle = p[P_I_w1] + p[P_I_w2] + p[P_I_g]
-    for i in range(2):
-        best = 1e18
-        for n in range(2):
-            k = 2 * i + n
-            vw = s[M.NQ + M.IXW + k]
-            N = aux[M.A_N + k]
-            Fp = M.peak_creep_force(p, N, vw, slip_cap)[0]
-            Tk = margin * r * Fp - r * p[P_w_x] * max(N, 0.0)
-            if Tk < best:
-                best = Tk
-        inertia = 0.5 * I_axle * max(a_body, 0.0) / r
-        out[i] = min(max(best + inertia, 0.0), p[P_M_max])
-
-
 class Oracle(BasePolicy):
     """The physical bound: the true adhesion peak held at every axle, magnet down if fitted.
 
@@ -425,7 +327,7 @@ class Oracle(BasePolicy):
 
     privileged = True
 
-    def __init__(self, env: Any = None, *, margin: float = 1.0, slip_cap: float = 0.4,
+    def __init__(self, env: Any = None, *, margin: float = 0.995, slip_cap: float = 0.4,
                  max_torque_nm: float | None = None) -> None:
         super().__init__(env_action_dim(env))
         if not 0.5 <= margin <= 1.0:
@@ -433,14 +335,12 @@ class Oracle(BasePolicy):
         if not 0.0 < slip_cap < LOCK_SLIP:
             raise ValueError(f"slip_cap must be in (0, {LOCK_SLIP}), got {slip_cap!r}")
         self.env, self.margin, self.slip_cap = env, float(margin), float(slip_cap)
-        self.max_torque_nm = float(max_torque_nm or env_setting(env, "max_torque_nm",
-                                                                DEFAULT_MAX_TORQUE_NM))
+        self.max_torque_nm = float(max_torque_nm or env_setting(env, "max_torque_nm", MAX_TORQUE_NM))
         self.name = "oracle"
 
     def command_state(self, s: np.ndarray, p: np.ndarray) -> np.ndarray:
-        out = np.zeros(2)
-        oracle_torque(np.ascontiguousarray(s, dtype=float), p, self.slip_cap, self.margin, out)
-        return np.minimum(out, self.max_torque_nm)
+        """Torque per axle (2,) from the simulator's state and packed parameters."""
+        return physics_oracle.oracle_command(s, p, self.slip_cap, self.margin, self.max_torque_nm)
 
     def act_batch(self, obs: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
         if obs.shape[0] != 1:
@@ -460,39 +360,24 @@ class KernelOutcome:
     distance_m: float
     max_slip: float
     time_s: float
+    locked: bool
 
     @property
     def success(self) -> bool:
-        return self.stopped and self.distance_m <= BRAKING_PATH_LIMIT_M and self.max_slip <= LOCK_SLIP
+        return bool(is_success(self.stopped, self.distance_m, self.locked))
 
 
 def run_oracle_kernel(scenario: Scenario, dt: float = 0.1, t_end: float = 60.0,
-                      margin: float = 1.0, slip_cap: float = 0.4,
-                      max_torque_nm: float = DEFAULT_MAX_TORQUE_NM) -> KernelOutcome:
+                      margin: float = 0.995, slip_cap: float = 0.4,
+                      max_torque_nm: float = MAX_TORQUE_NM) -> KernelOutcome:
     """The oracle (single torque, magnet down if fitted) on the kernel at the env's control
-    step: whether the scenario can be stopped within 40 m without lock-up at all."""
-    tp = scenario.params()
-    p = pack(tp)
-    h, n = _check_steps(tp.numerics.dt_s)
-    s = M.initial_state(p, scenario.speed_m_s)
-    oracle = Oracle(margin=margin, slip_cap=slip_cap, max_torque_nm=max_torque_nm)
-    mag = np.full(4, 1.0 if scenario.device_available else 0.0)
-    work, peak = np.zeros(1), np.zeros(4)
-    acc, act, aux = np.empty(M.NQ), np.empty(6), np.empty(M.NA)
-    n_sub = max(1, int(round(dt / (n * h))))
-    t, max_slip = 0.0, 0.0
-    while t < t_end - 1e-9:
-        tq = np.full(2, oracle.command_state(s, p).min())
-        for _ in range(n_sub):
-            taken = advance(s, tq, mag, p, h, n, work, peak)
-            t += taken
-            M.evaluate(s, tq, mag, p, acc, act, aux)
-            max_slip = max(max_slip, float(aux[M.A_SLIP:M.A_SLIP + 4].max()))
-            if taken < n * h - 1e-12:
-                return KernelOutcome(True, float(s[M.IX]), max_slip, t)
-        if s[M.IX] > 2 * BRAKING_PATH_LIMIT_M:
-            break
-    return KernelOutcome(False, float(s[M.IX]), max_slip, t)
+    step, slip checked every 10 ms, up to twice the 40 m path: whether the scenario can be
+    stopped within 40 m without lock-up at all."""
+    r = physics_oracle.oracle_run(scenario.params(), scenario.speed_m_s,
+                                  bool(scenario.device_available), dt_s=dt, t_end_s=t_end,
+                                  x_max_m=2 * BRAKING_PATH_LIMIT_M, check_s=0.01,
+                                  slip_cap=slip_cap, margin=margin, max_torque_nm=max_torque_nm)
+    return KernelOutcome(r.stopped, r.distance_m, r.max_slip, r.time_s, r.locked)
 
 
 _ORACLE_CACHE: dict[tuple, KernelOutcome] = {}
@@ -500,7 +385,7 @@ _ORACLE_CACHE: dict[tuple, KernelOutcome] = {}
 
 def feasible(scenario: Scenario) -> bool:
     """A scenario is feasible when the oracle stops it within 40 m without lock-up (cached)."""
-    key = tuple(sorted((k, repr(v)) for k, v in scenario.config().items()))
+    key = scenario_key(scenario)
     if key not in _ORACLE_CACHE:
         _ORACLE_CACHE[key] = run_oracle_kernel(scenario)
     return _ORACLE_CACHE[key].success

@@ -1,11 +1,15 @@
-"""`load_policy(spec, env=None)`: a saved SB3 model or a baseline by name, as a Policy.
+"""Policy specs: one grammar (:func:`parse_spec`) and `load_policy(spec, env=None)`.
 
-Specs:
+Specs, for ``evaluate``, ``compare`` and ``mass`` alike:
 
-* ``fixed:<Nm>`` / ``fixed:<Nm>+magnet`` - constant torque per wheel, magnet off / on;
+* ``fixed:<Nm>`` / ``fixed:<Nm>+magnet`` - constant torque per wheel, magnet off / on,
+  0 <= Nm <= ``envs.rules.MAX_TORQUE_NM``;
 * ``best-fixed`` / ``best-fixed+magnet`` - the searched best constant torque per scenario;
+* ``+load`` instead of ``+magnet`` (``mass`` only) - the device lowered with its pole-shoe
+  braking off: only its extra wheel load acts (what the paper's methodology counts);
 * ``slip`` - the wheel-slide-protection controller;
 * ``oracle`` - the true-adhesion bound;
+* ``default`` - the shipped PPO model (``train/models/ppo_default.zip``);
 * a path to a saved model (``.zip``, or a training output folder holding
   ``best_model.zip`` / ``final_model.zip``), with its VecNormalize statistics and the
   env settings it was trained with (sidecar files written by `train.training`).
@@ -14,21 +18,104 @@ Specs:
 from __future__ import annotations
 
 import json
+import math
 import os
 import pickle
 import re
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .base import Policy
-from .baselines import (DEFAULT_MAX_TORQUE_NM, BestFixed, FixedTorque, Oracle, SlipController,
-                        env_action_dim, env_setting)
+from envs.rules import MAX_TORQUE_NM
 
-BASELINE_SPECS = ("fixed:<Nm>[+magnet]", "best-fixed[+magnet]", "slip", "oracle")
-_FIXED_RE = re.compile(r"^fixed:([0-9]+(?:\.[0-9]*)?)(\+magnet)?$")
+from .base import Policy
+from .baselines import BestFixed, FixedTorque, Oracle, SlipController, env_action_dim, env_setting
+
+BASELINE_SPECS = ("fixed:<Nm>[+magnet|+load]", "best-fixed[+magnet|+load]", "slip", "oracle",
+                  "default")
+#: the grammar of the fixed-torque specs (the torque is checked by parse_spec)
+FIXED_RE = re.compile(r"^fixed:(?P<nm>[^+]*)(?P<suffix>\+magnet|\+load)?$")
+BEST_RE = re.compile(r"^best-fixed(?P<suffix>\+magnet|\+load)?$")
 ALGOS = ("ppo", "sac", "td3")
+#: the model that ships with the package (``--policy default``)
+SHIPPED_MODELS = Path(__file__).resolve().parent.parent / "train" / "models"
+DEFAULT_MODEL = SHIPPED_MODELS / "ppo_default.zip"
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """A parsed policy spec. kind: ``fixed``, ``best-fixed``, ``slip``, ``oracle`` or ``model``."""
+
+    kind: str
+    torque_nm: float | None = None  # fixed
+    magnet: bool = False  # fixed, best-fixed: the device is lowered
+    pole_friction: bool = True  # False: the ``+load`` variant
+    path: str | None = None  # model: the model file
+    label: str = ""  # the name results are reported under
+
+    @property
+    def fixed_program(self) -> bool:
+        """A fixed-torque variant (its device follows ``+magnet`` / ``+load``)."""
+        return self.kind in ("fixed", "best-fixed")
+
+
+def _suffix(magnet: bool, pole_friction: bool) -> str:
+    return ("+magnet" if pole_friction else "+load") if magnet else ""
+
+
+def _fixed_torque(spec: str, text: str, max_torque_nm: float) -> float:
+    try:
+        t = float(text)
+    except ValueError:
+        raise ValueError(f"bad policy spec {spec!r}: use fixed:<Nm>[+magnet|+load] with a torque "
+                         f"in N m") from None
+    if not (math.isfinite(t) and 0.0 <= t <= max_torque_nm):
+        raise ValueError(f"bad policy spec {spec!r}: the fixed torque must be in "
+                         f"[0, {max_torque_nm:g}] N m, got {text}")
+    return t
+
+
+def model_label(path: str | os.PathLike, spec: str) -> str:
+    """A model's report name: its meta ``name``, else ``ppo`` (its algorithm) for a shipped
+    model, else the spec as given."""
+    meta: dict[str, Any] = {}
+    if meta_path(path).is_file():
+        try:
+            meta = json.loads(meta_path(path).read_text())
+        except (OSError, ValueError):
+            meta = {}
+    if meta.get("name"):
+        return str(meta["name"])
+    if Path(path).resolve().parent == SHIPPED_MODELS and meta.get("algo"):
+        return str(meta["algo"])
+    return spec
+
+
+def parse_spec(spec: str | os.PathLike, max_torque_nm: float = MAX_TORQUE_NM) -> PolicySpec:
+    """Parse a policy spec (see the module doc); ValueError naming the spec if it is neither
+    a baseline nor a saved model. Model files are only located, not loaded."""
+    if not isinstance(spec, (str, os.PathLike)):
+        raise TypeError(f"policy spec must be a string or a path, got {spec!r}")
+    s = os.fspath(spec).strip()
+    m, b = FIXED_RE.match(s), BEST_RE.match(s)
+    if m or b:
+        suffix = (m or b).group("suffix")
+        magnet, friction = bool(suffix), suffix != "+load"
+        torque = _fixed_torque(s, m.group("nm"), max_torque_nm) if m else None
+        label = (f"fixed:{torque:g}" if m else "best-fixed") + _suffix(magnet, friction)
+        return PolicySpec("fixed" if m else "best-fixed", torque, magnet, friction, label=label)
+    if s.startswith("fixed") or s.startswith("best-fixed"):
+        raise ValueError(f"bad policy spec {s!r}: use fixed:<Nm>[+magnet|+load] "
+                         "or best-fixed[+magnet|+load]")
+    if s in ("slip", "oracle"):
+        return PolicySpec(s, label=s)
+    path = resolve_model_path(DEFAULT_MODEL if s == "default" else s)
+    if path is None:
+        raise ValueError(f"unknown policy {s!r}: not a saved model path and not a baseline "
+                         f"({', '.join(BASELINE_SPECS)})")
+    return PolicySpec("model", path=str(path), label=model_label(path, s))
 
 
 def stats_path(model_path: str | os.PathLike) -> Path:
@@ -102,8 +189,9 @@ def resolve_model_path(spec: str | os.PathLike) -> Path | None:
     return None
 
 
-def load_model(path: str | os.PathLike, device: str = "cpu") -> SB3Policy:
-    """A saved model with its VecNormalize stats and sidecar settings."""
+def load_model(path: str | os.PathLike, device: str = "cpu", name: str | None = None) -> SB3Policy:
+    """A saved model with its VecNormalize stats and sidecar settings; `name` labels it
+    (default: :func:`model_label`)."""
     mp = resolve_model_path(path)
     if mp is None:
         raise ValueError(f"no saved model at {str(path)!r}")
@@ -128,31 +216,32 @@ def load_model(path: str | os.PathLike, device: str = "cpu") -> SB3Policy:
     if sp.is_file():
         with open(sp, "rb") as fh:
             vecnorm = pickle.load(fh)
-    return SB3Policy(model, vecnorm, meta, name=str(path))
+    return SB3Policy(model, vecnorm, meta, name=name or model_label(mp, str(path)))
 
 
 def is_baseline(spec: str) -> bool:
-    return spec in ("best-fixed", "best-fixed+magnet", "slip", "oracle") or bool(_FIXED_RE.match(spec))
+    """A baseline name (anything but a saved model); False for a model or a bad spec."""
+    try:
+        return parse_spec(spec).kind != "model"
+    except ValueError:
+        return False
 
 
 def load_policy(spec: str | os.PathLike, env: Any = None) -> Policy:
-    """A Policy for `spec` (a baseline name or a saved model path); `env` binds privileged
-    baselines (best-fixed, oracle) to the env they read and sets the action layout."""
-    if not isinstance(spec, (str, os.PathLike)):
-        raise TypeError(f"policy spec must be a string or a path, got {spec!r}")
-    s = os.fspath(spec).strip()
-    max_t = float(env_setting(env, "max_torque_nm", DEFAULT_MAX_TORQUE_NM))
-    m = _FIXED_RE.match(s)
-    if m:
-        return FixedTorque(float(m.group(1)), bool(m.group(2)), action_dim=env_action_dim(env),
+    """A Policy for `spec` (:func:`parse_spec`); `env` binds privileged baselines
+    (best-fixed, oracle) to the env they read and sets the action layout."""
+    max_t = float(env_setting(env, "max_torque_nm", MAX_TORQUE_NM))
+    ps = parse_spec(spec, max_t)
+    if ps.kind in ("fixed", "best-fixed") and not ps.pole_friction:
+        raise ValueError(f"policy {ps.label!r}: the load-only device (+load) exists only in "
+                         "`mass`; the env's device always brakes with its pole shoes")
+    if ps.kind == "fixed":
+        return FixedTorque(float(ps.torque_nm), ps.magnet, action_dim=env_action_dim(env),
                            max_torque_nm=max_t)
-    if s in ("best-fixed", "best-fixed+magnet"):
-        return BestFixed(s.endswith("+magnet"), env)
-    if s == "slip":
+    if ps.kind == "best-fixed":
+        return BestFixed(ps.magnet, env)
+    if ps.kind == "slip":
         return SlipController(action_dim=env_action_dim(env), max_torque_nm=max_t)
-    if s == "oracle":
+    if ps.kind == "oracle":
         return Oracle(env)
-    if resolve_model_path(s) is not None:
-        return load_model(s)
-    raise ValueError(f"unknown policy {s!r}: not a saved model path and not a baseline "
-                     f"({', '.join(BASELINE_SPECS)})")
+    return load_model(ps.path, name=ps.label)

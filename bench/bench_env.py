@@ -61,21 +61,19 @@ def batched_rate(venv: gym.vector.VectorEnv, action: np.ndarray, seconds: float)
 
 
 def kernel_rate(seconds: float) -> float:
-    """Calls per second of the bare kernel `advance` for one control step, no env around it."""
-    from envs.physics import model as M
-    from envs.physics.integrators import advance
-    from envs.physics.params import pack
+    """Calls per second of the bare kernel for one control step (a batch of one train,
+    advance and measure), no env around it."""
+    from envs.physics.batch import TrainBatch
     from envs.scenarios import make_scenario
 
-    p = pack(make_scenario("slope-50", speed_m_s=5.0).params())
-    s0 = M.initial_state(p, 5.0)
-    tq, mag, work, peak = np.array([300.0, 300.0]), np.zeros(4), np.zeros(1), np.zeros(4)
-    s = s0.copy()
-    advance(s, tq, mag, p, H, N_SUB, work, peak)
+    sc = make_scenario("slope-50", speed_m_s=5.0)
+    packed = TrainBatch.pack(sc.params())
+    batch, one = TrainBatch(1), np.ones(1, dtype=np.bool_)
     n, t0 = 0, time.perf_counter()
     while True:
-        s[:] = s0  # a fresh moving train each time: every call takes all N_SUB steps
-        advance(s, tq, mag, p, H, N_SUB, work, peak)
+        batch.reset_row(0, packed, 5.0)  # a fresh moving train: every call takes all N_SUB steps
+        batch.torque_cmd[0] = 300.0
+        batch.advance(one, H, N_SUB)
         n += 1
         dt = time.perf_counter() - t0
         if dt >= seconds:

@@ -18,14 +18,24 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from envs.physics import model as M  # noqa: E402
-from envs.physics.integrators import advance, reference_segment  # noqa: E402
-from envs.physics.params import pack  # noqa: E402
+from envs.physics.batch import TrainBatch  # noqa: E402
+from envs.physics.measure import MI  # noqa: E402
 from envs.scenarios import make_scenario  # noqa: E402
-from envs.simulate import measurements  # noqa: E402
+from envs.simulate import PAPER_PROGRAMS  # noqa: E402
 import warnings  # noqa: E402
 
 warnings.filterwarnings("ignore", category=RuntimeWarning)  # solve_ivp's numerical Jacobian at loose rtol
+ONE = np.ones(1, dtype=np.bool_)
+NO_SAMPLES = np.zeros(0)
+
+
+def train(name: str, torque_nm: float, magnet: bool) -> TrainBatch:
+    """A batch of one train of scenario `name` at its start, with a fixed program."""
+    sc = make_scenario(name)
+    b = TrainBatch(1)
+    b.reset_row(0, TrainBatch.pack(sc.params()), sc.speed_m_s)
+    b.torque_cmd[0], b.magnet_cmd[0] = torque_nm, (1.0 if magnet else 0.0)
+    return b
 
 
 def best_of(fn, repeats: int = 5) -> float:
@@ -38,18 +48,12 @@ def best_of(fn, repeats: int = 5) -> float:
 
 
 def main() -> None:
-    sc = make_scenario("paper-stage2")
-    p = pack(sc.params())
-    h = sc.params().numerics.dt_s
-    tq, mg = np.full(2, sc.torque_nm), np.ones(4)
+    prog = PAPER_PROGRAMS["paper-stage2"]
+    h = make_scenario("paper-stage2").params().numerics.dt_s
 
     # 1. real-time factor: stage 1 (lock-up, no stop) for 20 simulated seconds
-    p1 = pack(make_scenario("paper-stage1").params())
-    s0 = M.initial_state(p1, 3.0)
-
     def run_stage1() -> None:
-        s = s0.copy()
-        advance(s, tq, np.zeros(4), p1, h, int(round(20.0 / h)), np.zeros(1), np.zeros(4))
+        train("paper-stage1", prog.torque_nm, False).advance(ONE, h, int(round(20.0 / h)))
 
     run_stage1()  # compile
     wall = best_of(run_stage1)
@@ -59,43 +63,34 @@ def main() -> None:
 
     # 2. speed-up at equal accuracy, the way the env uses the physics: a controller samples
     #    every 0.1 s, so each integrator restarts at every control step. Only the
-    #    integration is timed; the states at the control steps are compared afterwards.
+    #    integration is timed; the measurements at the control steps are compared afterwards.
     print("paper-stage2 closed loop (control every 0.1 s); at each control step v, x, F_11, N_11, eps_11;")
     print("error = max over the steps of |value - truth| / (3 m/s, 30 m, 4500 N, 29000 N, 0.01)")
-    s_init = M.initial_state(p, sc.speed_m_s)
     n_ctrl = int(round(0.1 / h))
+    cols = [MI[k] for k in ("v", "x", "force_11", "load_11", "slip_11")]
 
-    def loop_fast() -> list[np.ndarray]:
-        s, out = s_init.copy(), []
-        work, peak = np.zeros(1), np.zeros(4)
+    def loop_fast() -> np.ndarray:
+        b, out = train("paper-stage2", prog.torque_nm, True), []
         for _ in range(200):
-            taken = advance(s, tq, mg, p, h, n_ctrl, work, peak)
-            out.append(s.copy())
-            if taken < 0.1 - 1e-12:
+            b.advance(ONE, h, n_ctrl)
+            out.append(b.meas[0, cols].copy())
+            if b.t_taken[0] < 0.1 - 1e-12:
                 break
-        return out
+        return np.array(out)
 
-    def loop_radau(rtol: float) -> list[np.ndarray]:
-        s, out = s_init.copy(), []
+    def loop_radau(rtol: float) -> np.ndarray:
+        b, out = train("paper-stage2", prog.torque_nm, True), []
         for _ in range(200):
-            s, _, _, stopped, _ = reference_segment(s, tq, mg, p, 0.1, rtol=rtol, atol=rtol * 1e-2)
-            out.append(s)
+            _, stopped, _ = b.advance_reference(0, 0.1, rtol, rtol * 1e-2, NO_SAMPLES)
+            out.append(b.meas[0, cols].copy())
             if stopped:
                 break
-        return out
-
-    def features(states: list[np.ndarray]) -> np.ndarray:
-        rows = []
-        for s in states:
-            m = measurements(s, tq, mg, p)
-            rows.append((m["v"], m["x"], m["F"][0], m["N"][0], m["slip"][0]))
-        return np.array(rows)
+        return np.array(out)
 
     scale = np.array([3.0, 30.0, 4500.0, 29000.0, 0.01])
-    truth = features(loop_radau(1e-10))
+    truth = loop_radau(1e-10)
 
-    def error(states: list[np.ndarray]) -> float:
-        f = features(states)
+    def error(f: np.ndarray) -> float:
         n = min(len(f), len(truth)) - 1  # the last row is the (interpolated) stop
         return float(np.max(np.abs(f[:n] - truth[:n]) / scale))
 
@@ -106,9 +101,9 @@ def main() -> None:
     matched = None
     for rtol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7):
         t0 = time.perf_counter()
-        states = loop_radau(rtol)
+        f = loop_radau(rtol)
         wall = time.perf_counter() - t0
-        err = error(states)
+        err = error(f)
         print(f"  solve_ivp Radau rtol {rtol:.0e}: error {err:.1e}, {wall * 1e3:.0f} ms "
               f"({wall / t_fast:,.0f}x the fast kernel)")
         if matched is None and err <= err_fast:
@@ -118,17 +113,22 @@ def main() -> None:
               f"accurate as the fast kernel): {matched[1] / t_fast:,.0f}x")
 
     # 3. one long open-loop integration (no restarts), for comparison
-    x_true = reference_segment(s_init, tq, mg, p, 40.0, rtol=1e-11, atol=1e-12)[0][M.IX]
+    def reference_run(rtol: float, atol: float) -> float:
+        b = train("paper-stage2", prog.torque_nm, True)
+        b.advance_reference(0, 40.0, rtol, atol, NO_SAMPLES)
+        return float(b.meas[0, MI["x"]])
+
+    x_true = reference_run(1e-11, 1e-12)
 
     def fast_run() -> float:
-        s = s_init.copy()
-        advance(s, tq, mg, p, h, int(round(40.0 / h)), np.zeros(1), np.zeros(4))
-        return s[M.IX]
+        b = train("paper-stage2", prog.torque_nm, True)
+        b.advance(ONE, h, int(round(40.0 / h)))
+        return float(b.meas[0, MI["x"]])
 
     t_open = best_of(fast_run)
     err_open = abs(fast_run() - x_true) / x_true
     t0 = time.perf_counter()
-    x_r = reference_segment(s_init, tq, mg, p, 40.0, rtol=1e-3, atol=1e-5)[0][M.IX]
+    x_r = reference_run(1e-3, 1e-5)
     t_r = time.perf_counter() - t0
     print(f"open loop, one integration to the stop: fast {t_open * 1e3:.1f} ms (stop-distance error "
           f"{err_open:.0e}); Radau rtol 1e-3 {t_r * 1e3:.0f} ms (error {abs(x_r - x_true) / x_true:.0e}): "

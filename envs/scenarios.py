@@ -1,8 +1,9 @@
 """Braking scenarios: validated configs merged over defaults (highway-env style).
 
-A scenario fixes the train and the track (trailing mass, slope, rail condition, initial
-speed, curve radius, whether the magnetic device is fitted) and, for fixed-program runs
-such as the paper's, a constant torque command and magnet command.
+A scenario fixes the train, the track and the rail: trailing mass, slope, rail condition,
+initial speed, curve radius, and whether the magnetic device is fitted. How the train is
+braked is not part of it: the env's actions, or a controller given to
+`envs.simulate.simulate` (the paper's fixed programs are `envs.simulate.PAPER_PROGRAMS`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 from .physics.params import (RAIL_CONDITIONS, SLOPE_RANGE_PERMILLE, Adhesion, TrainParams,
                              check_number, validate)
 
-BRAKING_PATH_LIMIT_M = 40.0  # mine safety standard: freight trains stop within 40 m
+from .rules import BRAKING_PATH_LIMIT_M  # noqa: F401  (kept importable from here)
 
 DEFAULT_CONFIG: dict[str, Any] = {
     "mass_t": 58.0,  # trailing car-string mass, t (the locomotive's 10.2 t come on top)
@@ -27,9 +28,10 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "speed_m_s": 3.0,  # initial speed, m/s
     "curve_radius_m": math.inf,  # m; inf = straight track
     "device_available": True,  # the magnetic rail device is fitted
-    "torque_nm": 1147.0,  # fixed-program braking torque per wheel, N m
-    "magnet": False,  # fixed program: lower the magnet sections at t = 0
+    "load_transfer": True,  # the locomotive body pitches and moves load between the axles
 }
+#: fields of a braking program, not of a scenario: a clear error names them
+CONTROLLER_FIELDS = ("torque_nm", "magnet")
 
 SPEED_RANGE_M_S = (0.1, 10.0)
 MASS_RANGE_T = (0.0, 500.0)
@@ -46,8 +48,7 @@ class Scenario:
     speed_m_s: float
     curve_radius_m: float
     device_available: bool
-    torque_nm: float
-    magnet: bool
+    load_transfer: bool
 
     def adhesion(self) -> Adhesion:
         if isinstance(self.rail, str):
@@ -60,6 +61,7 @@ class Scenario:
         p = base.replace(
             track={"slope_permille": self.slope_permille, "curve_radius_m": self.curve_radius_m},
             cars={"mass_kg": self.mass_t * 1000.0},
+            loco={"load_transfer": self.load_transfer},
         )
         p = dc_replace(p, adhesion=self.adhesion())
         validate(p)
@@ -95,8 +97,19 @@ def _rail(value: Any) -> str | tuple[tuple[str, float], ...]:
     raise TypeError(f"rail must be a condition name or a dict of adhesion parameters, got {value!r}")
 
 
+def reject_controller_fields(config: Mapping[str, Any], what: str = "scenario field") -> None:
+    """ValueError naming any braking-program field (torque, magnet) given as a scenario field."""
+    for key in config:
+        if key in CONTROLLER_FIELDS:
+            raise ValueError(
+                f"{what} {key!r} is a braking-program field, not part of a scenario: the env's "
+                f"actions command the torque and the magnet (envs.simulate takes a controller, "
+                f"e.g. FixedProgram)")
+
+
 def validate_config(config: Mapping[str, Any]) -> dict[str, Any]:
     """Check every field of a (partial) scenario config; returns the normalised values."""
+    reject_controller_fields(config)
     out: dict[str, Any] = {}
     for key, value in config.items():
         if key not in DEFAULT_CONFIG:
@@ -109,25 +122,24 @@ def validate_config(config: Mapping[str, Any]) -> dict[str, Any]:
             out[key] = _number(key, value, *SPEED_RANGE_M_S)
         elif key == "curve_radius_m":
             out[key] = _number(key, value, 40.0, 1e6, allow_inf=True)
-        elif key == "torque_nm":
-            out[key] = _number(key, value, 0.0, 1e5)
         elif key == "rail":
             out[key] = _rail(value)
-        elif key in ("device_available", "magnet"):
+        elif key in ("device_available", "load_transfer"):
             if not isinstance(value, (bool, np.bool_)):
                 raise TypeError(f"scenario field {key!r} must be a bool, got {value!r}")
             out[key] = bool(value)
     return out
 
 
+#: the paper's train, in the paper's own model: no load transfer between the axles
+_PAPER_TRAIN = {"mass_t": 58.0, "slope_permille": 35.0, "rail": "dirty", "speed_m_s": 3.0,
+                "load_transfer": False}
 NAMED_SCENARIOS: dict[str, dict[str, Any]] = {
-    # The paper's stage 1: 58 t of cars (+ the 10.2 t locomotive), 35 per mille, 3 m/s,
-    # dirty rails, motor braking with the torque rising to 1147 N m per wheel.
-    "paper-stage1": {"mass_t": 58.0, "slope_permille": 35.0, "rail": "dirty", "speed_m_s": 3.0,
-                     "torque_nm": 1147.0, "magnet": False},
-    # Stage 2: the same with the magnetic rail device lowered at t = 0.
-    "paper-stage2": {"mass_t": 58.0, "slope_permille": 35.0, "rail": "dirty", "speed_m_s": 3.0,
-                     "torque_nm": 1147.0, "magnet": True},
+    # The paper's train for both of its stages: 58 t of cars (+ the 10.2 t locomotive),
+    # 35 per mille, 3 m/s, dirty rails. The stages differ in the braking program only
+    # (envs.simulate.PAPER_PROGRAMS): 1147 N m without (stage 1) and with the device (2).
+    "paper-stage1": dict(_PAPER_TRAIN),
+    "paper-stage2": dict(_PAPER_TRAIN),
 }
 SLOPE_SET = tuple(range(0, 55, 5))  # the named set "slopes": 0, 5, ..., 50 per mille
 _SLOPE_RE = re.compile(r"^slope-(\d+(?:\.\d+)?)$")
@@ -164,10 +176,22 @@ def make_scenario(name_or_config: str | Mapping[str, Any] | Scenario | None = No
     return Scenario(name=name, **cfg)
 
 
+#: rail conditions a randomized-rail set draws from, one per episode
+RAILS = ("dry", "wet", "dirty", "sanded")
+#: named sets: their scenario names, and whether each episode draws its rail from RAILS
+#: (True) or keeps the scenario's own rail (False)
+SCENARIO_SETS: dict[str, tuple[tuple[str, ...], bool]] = {
+    "slopes": (tuple(f"slope-{s}" for s in SLOPE_SET), True),
+    "paper": (("paper-stage1", "paper-stage2"), False),
+}
+
+
 def scenario_set(name: str) -> list[Scenario]:
-    """A named set of scenarios: ``slopes`` (0..50 per mille), or one scenario name."""
-    if name == "slopes":
-        return [make_scenario(f"slope-{s}") for s in SLOPE_SET]
-    if name == "paper":
-        return [make_scenario("paper-stage1"), make_scenario("paper-stage2")]
-    return [make_scenario(name)]
+    """A named set of scenarios (SCENARIO_SETS: ``slopes``, ``paper``), or one scenario name."""
+    names = SCENARIO_SETS[name][0] if name in SCENARIO_SETS else (name,)
+    return [make_scenario(n) for n in names]
+
+
+def set_randomizes_rail(name: str) -> bool:
+    """Whether the set `name` declares a random rail per episode (a named scenario never does)."""
+    return name in SCENARIO_SETS and SCENARIO_SETS[name][1]

@@ -1,8 +1,9 @@
 """`simulate(scenario, controller, t_end)`: one braking run over the full model.
 
 The controller is sampled every `dt_ctrl` seconds (zero-order hold); the physics runs
-underneath on the fast kernel or on the solve_ivp reference. The trajectory holds time,
-all states and the paper's measured quantities.
+underneath on the fast kernel or on the solve_ivp reference, through a
+:class:`envs.physics.batch.TrainBatch` of one train. The trajectory holds time and the
+named measurements (:mod:`envs.physics.measure`) of every sample.
 """
 
 from __future__ import annotations
@@ -13,12 +14,11 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .physics import model as M
-from .physics.integrators import advance, reference_segment
-from .physics.params import TrainParams, pack
-from .scenarios import BRAKING_PATH_LIMIT_M, Scenario, make_scenario
-
-LOCK_SLIP = 0.5  # a wheel counts as locked while its relative slip exceeds this
+from .physics.batch import TrainBatch
+from .physics.measure import MI, NM
+from .physics.params import TrainParams
+from .rules import BRAKING_PATH_LIMIT_M, lock_flags
+from .scenarios import Scenario, make_scenario
 
 #: A controller maps (time s, measurements) to (torque per wheel N m: scalar or per axle,
 #: magnet command: bool or per section).
@@ -34,6 +34,9 @@ class FixedProgram:
 
     def __call__(self, t: float, meas: Mapping[str, Any]) -> tuple[float, bool]:
         return self.torque_nm, self.magnet
+
+    def __repr__(self) -> str:
+        return f"FixedProgram({self.torque_nm!r}, magnet={self.magnet})"
 
 
 def check_torque(value: Any) -> float | np.ndarray:
@@ -55,23 +58,25 @@ def commands(torque: Any, magnet: Any) -> tuple[np.ndarray, np.ndarray]:
     return tq, np.where(mg > 0.0, 1.0, 0.0)
 
 
-def measurements(s: np.ndarray, tq: np.ndarray, mg: np.ndarray, p: np.ndarray,
-                 aux: np.ndarray | None = None) -> dict[str, Any]:
-    """The paper's measured quantities at state `s` (relative slip, rail reaction, braking force...)."""
-    acc = np.empty(M.NQ)
-    act = np.empty(6)
-    aux = np.empty(M.NA) if aux is None else aux
-    M.evaluate(s, tq, mg, p, acc, act, aux)
+#: the paper's two braking programs, by the name of its run (section 4 of the paper)
+PAPER_PROGRAMS: dict[str, FixedProgram] = {
+    "paper-stage1": FixedProgram(1147.0, magnet=False),  # motor braking, rising to 1147 N m
+    "paper-stage2": FixedProgram(1147.0, magnet=True),  # the same with the device lowered
+}
+
+
+def _four(meas: np.ndarray, name: str) -> np.ndarray:
+    i = MI[name]
+    return meas[..., i:i + 4].copy()
+
+
+def measurements(meas: np.ndarray) -> dict[str, Any]:
+    """The paper's measured quantities from a measurement vector, as controllers read them."""
     return {
-        "v": float(s[M.NQ + M.IX]),
-        "x": float(s[M.IX]),
-        "accel": float(acc[M.IX]),
-        "slip": aux[M.A_SLIP:M.A_SLIP + 4].copy(),
-        "N": aux[M.A_N:M.A_N + 4].copy(),
-        "F": aux[M.A_F:M.A_F + 4].copy(),
-        "torque": s[M.IM:M.IM + 2].copy(),
-        "lam": s[M.ILAM:M.ILAM + 4].copy(),
-        "Z": aux[M.A_Z:M.A_Z + 4].copy(),
+        "v": float(meas[MI["v"]]), "x": float(meas[MI["x"]]), "accel": float(meas[MI["accel"]]),
+        "slip": _four(meas, "slip_11"), "N": _four(meas, "load_11"), "F": _four(meas, "force_11"),
+        "torque": meas[MI["torque_1"]:MI["torque_1"] + 2].copy(),
+        "lam": _four(meas, "lowering_11"), "Z": _four(meas, "on_rail_11"),
     }
 
 
@@ -81,32 +86,40 @@ class Trajectory:
 
     scenario: Scenario
     t: np.ndarray
-    states: np.ndarray
-    slip: np.ndarray  # eps_in, relative slip per wheel
-    N: np.ndarray  # N_in, normal rail reaction per wheel, N
-    F: np.ndarray  # F_in, braking force per wheel, N
-    torque: np.ndarray  # actual braking torque per wheel, axle 1 and 2, N m
+    meas: np.ndarray  # (samples, NM) named measurements, envs.physics.measure.MI
     torque_cmd: np.ndarray  # commanded torque per wheel, axle 1 and 2, N m
-    Z: np.ndarray  # magnet section on the rail (1) or not (0)
-    lam: np.ndarray  # magnet lowering progress
     stopped: bool
     stop_time_s: float | None
     work_nc_j: float  # work of all non-conservative and external forces
     energy_j: tuple[float, float]  # mechanical energy at the start and at the end
     peak_force_n: np.ndarray  # largest braking force per wheel over the run (every step)
+    states: np.ndarray  # raw model states (layout private to envs.physics), for validation
     extra: dict[str, Any] = field(default_factory=dict)
 
-    @property
-    def v(self) -> np.ndarray:
-        return self.states[:, M.NQ + M.IX]
+    def series(self, name: str) -> np.ndarray:
+        """One named measurement over the run."""
+        return self.meas[:, MI[name]]
+
+    v = property(lambda self: self.series("v"))
+    x = property(lambda self: self.series("x"))
+    slip = property(lambda self: _four(self.meas, "slip_11"))  # eps_in, relative slip
+    N = property(lambda self: _four(self.meas, "load_11"))  # N_in, normal rail reaction, N
+    F = property(lambda self: _four(self.meas, "force_11"))  # F_in, braking force, N
+    torque = property(lambda self: self.meas[:, MI["torque_1"]:MI["torque_1"] + 2].copy())
+    Z = property(lambda self: _four(self.meas, "on_rail_11"))  # section on the rail (1)
+    lam = property(lambda self: _four(self.meas, "lowering_11"))  # lowering progress
 
     @property
-    def x(self) -> np.ndarray:
-        return self.states[:, M.IX]
+    def locked(self) -> np.ndarray:
+        """(samples, 4): each wheel locked by the rule of envs.rules.is_locked."""
+        m = self.meas
+        return lock_flags(_four(m, "slip_11"), _four(m, "peak_slip_11"),
+                          _four(m, "wheel_speed_11"), _four(m, "wheel_v_11"))
 
     def summary(self) -> dict[str, Any]:
         """The figures `minebrake simulate --json` prints."""
         dist = float(self.x[-1])
+        max_slip = float(np.max(self.slip))
         return {
             "scenario": self.scenario.name,
             "stopped": bool(self.stopped),
@@ -114,14 +127,26 @@ class Trajectory:
             "distance_m": dist,
             "stop_time_s": self.stop_time_s,
             "within_limit": bool(self.stopped and dist <= BRAKING_PATH_LIMIT_M),
-            "wheel_lock": bool(np.max(self.slip) > LOCK_SLIP),
-            "max_slip": float(np.max(self.slip)),
+            "wheel_lock": bool(self.locked.any()),
+            "max_slip": max_slip,
             "peak_braking_force_n": float(self.peak_force_n[0]),
+            # the four wheel loads (11, 12, 21, 22) when the total braking force peaked
+            "wheel_loads_n": [float(n) for n in self.N[int(np.argmax(self.F.sum(axis=1)))]],
             "final_braking_force_n": float(self.F[-1, 0]),
             "wheel_load_n": float(self.N[-1, 0]),
             "max_wheel_load_n": float(np.max(self.N[:, 0])),
             "final_speed_m_s": float(self.v[-1]),
         }
+
+
+def _check_run(t_end: float, dt_ctrl: float, dt_out: float, max_distance_m: float,
+               integrator: str) -> None:
+    for name, value in (("t_end", t_end), ("dt_ctrl", dt_ctrl), ("dt_out", dt_out),
+                        ("max_distance_m", max_distance_m)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    if integrator not in ("fast", "reference"):
+        raise ValueError(f"integrator must be 'fast' or 'reference', got {integrator!r}")
 
 
 def simulate(scenario: Scenario | str | Mapping[str, Any] | None = None,
@@ -131,74 +156,71 @@ def simulate(scenario: Scenario | str | Mapping[str, Any] | None = None,
              rtol: float = 1e-8, atol: float = 1e-9) -> Trajectory:
     """Run one braking scenario until the train stops, `t_end`, or `max_distance_m`.
 
-    controller: called every `dt_ctrl` s with (t, measurements); default: the scenario's
-    fixed program (``torque_nm``, ``magnet``). integrator: ``"fast"`` (compiled kernel) or
-    ``"reference"`` (solve_ivp Radau with `rtol`, `atol`).
+    controller: called every `dt_ctrl` s with (t, measurements), e.g. a FixedProgram;
+    None takes the paper's program for "paper-stage1" / "paper-stage2" (PAPER_PROGRAMS).
+    integrator: ``"fast"`` (compiled kernel) or ``"reference"`` (solve_ivp Radau with
+    `rtol`, `atol`).
     """
     sc = scenario if isinstance(scenario, Scenario) else make_scenario(scenario)
-    for name, value in (("t_end", t_end), ("dt_ctrl", dt_ctrl), ("dt_out", dt_out),
-                        ("max_distance_m", max_distance_m)):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-    if integrator not in ("fast", "reference"):
-        raise ValueError(f"integrator must be 'fast' or 'reference', got {integrator!r}")
+    _check_run(t_end, dt_ctrl, dt_out, max_distance_m, integrator)
+    if controller is None:
+        if sc.name not in PAPER_PROGRAMS:
+            raise ValueError(f"simulate() needs a controller for scenario {sc.name!r} "
+                             f"(e.g. FixedProgram(torque_nm, magnet)); only "
+                             f"{sorted(PAPER_PROGRAMS)} have a default program")
+        controller = PAPER_PROGRAMS[sc.name]
     tp = sc.params(params)
-    p = pack(tp)
     h = tp.numerics.dt_s
     n_out = max(1, int(round(dt_out / h)))
     n_per_ctrl = max(1, int(round(dt_ctrl / (n_out * h))))
     dt_out_eff = n_out * h
-    if controller is None:
-        controller = FixedProgram(sc.torque_nm, sc.magnet)
-    s = M.initial_state(p, sc.speed_m_s)
-    e0 = M.mechanical_energy(s, p)
-    work = np.zeros(1)
-    peak = np.zeros(4)
-    aux = np.empty(M.NA)
+    batch = TrainBatch(1)
+    batch.reset_row(0, TrainBatch.pack(tp), sc.speed_m_s)
+    one = np.ones(1, dtype=np.bool_)
+    batch.measure(one)
+    e0 = batch.energy(0)
+    peak = batch.peak_force[0]
     rows: list[tuple] = []
 
-    def control(t_now: float, tq_prev: np.ndarray, mg_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        tq, mg = commands(*controller(t_now, measurements(s, tq_prev, mg_prev, p, aux)))
-        return tq, (mg if sc.device_available else np.zeros(4))
+    def control(t_now: float) -> None:
+        tq, mg = commands(*controller(t_now, measurements(batch.meas[0])))
+        batch.torque_cmd[0] = tq
+        batch.magnet_cmd[0] = mg if sc.device_available else 0.0
 
-    def record(t_now: float, state: np.ndarray) -> None:
-        meas = measurements(state, tq, mg, p, aux)
-        rows.append((t_now, state.copy(), meas["slip"], meas["N"], meas["F"], meas["torque"],
-                     tq.copy(), meas["Z"], meas["lam"]))
-        np.maximum(peak, meas["F"], out=peak)
+    def record(t_now: float, meas: np.ndarray, state: np.ndarray) -> None:
+        rows.append((t_now, meas.copy(), batch.torque_cmd[0].copy(), state.copy()))
+        np.maximum(peak, meas[MI["force_11"]:MI["force_11"] + 4], out=peak)
 
     t = 0.0
-    tq, mg = control(t, np.zeros(2), np.zeros(4))
-    record(0.0, s)
+    control(t)
+    batch.measure(one)  # with the first commands in effect
+    record(0.0, batch.meas[0], batch.state(0))
     stopped = False
     t_ctrl = n_per_ctrl * dt_out_eff
-    while t < t_end - 1e-9 and not stopped and s[M.IX] <= max_distance_m:
+    while t < t_end - 1e-9 and not stopped and batch.meas[0, MI["x"]] <= max_distance_m:
         if integrator == "fast":
             for _ in range(n_per_ctrl):
-                taken = advance(s, tq, mg, p, h, n_out, work, peak)
+                batch.advance(one, h, n_out)
+                taken = float(batch.t_taken[0])
                 t += taken
-                record(t, s)
+                record(t, batch.meas[0], batch.state(0))
                 if taken < dt_out_eff - 1e-12:
                     stopped = True
                     break
         else:
             grid = dt_out_eff * np.arange(1, n_per_ctrl + 1)
-            s, w, taken, stopped, samples = reference_segment(
-                s, tq, mg, p, t_ctrl, rtol, atol, t_eval=grid)
-            work[0] += w
-            for tj, sj in samples:
-                record(t + tj, sj)
+            taken, stopped, samples = batch.advance_reference(0, t_ctrl, rtol, atol, grid)
+            for tj, mj, sj in samples:
+                record(t + tj, mj, sj)
             t += taken
             if stopped:
-                record(t, s)
+                record(t, batch.meas[0], batch.state(0))
         if not stopped:
-            tq, mg = control(t, tq, mg)
-    stop_time = float(t) if stopped else None
+            control(t)
     cols = list(zip(*rows))
     return Trajectory(
-        scenario=sc, t=np.array(cols[0]), states=np.array(cols[1]), slip=np.array(cols[2]),
-        N=np.array(cols[3]), F=np.array(cols[4]), torque=np.array(cols[5]),
-        torque_cmd=np.array(cols[6]), Z=np.array(cols[7]), lam=np.array(cols[8]),
-        stopped=stopped, stop_time_s=stop_time, work_nc_j=float(work[0]),
-        energy_j=(float(e0), float(M.mechanical_energy(s, p))), peak_force_n=peak,
+        scenario=sc, t=np.array(cols[0]), meas=np.array(cols[1]).reshape(-1, NM),
+        torque_cmd=np.array(cols[2]), stopped=stopped, stop_time_s=float(t) if stopped else None,
+        work_nc_j=float(batch.work[0]), energy_j=(float(e0), batch.energy(0)),
+        peak_force_n=peak.copy(), states=np.array(cols[3]),
     )

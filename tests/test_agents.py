@@ -8,12 +8,14 @@ import numpy as np
 import pytest
 
 from agents.base import BasePolicy, Policy
-from agents.baselines import (BestFixed, FixedTorque, Oracle, SlipController, best_fixed_torque,
-                              feasible)
-from agents.loading import load_policy
+from agents.baselines import (SEARCH_TOL_NM, BestFixed, FixedTorque, Oracle, SlipController,
+                              best_fixed_torque, feasible, fixed_run, run_params, torque_action)
+from agents.loading import load_policy, parse_spec
+from envs.rules import MAX_TORQUE_NM
 from envs.scenarios import make_scenario
 from envs.simulate import FixedProgram, simulate
 from train.evaluation import Episode, evaluate, make_env, run_episode, summarize
+from train.mass import BestFixedRunner, allowable_mass
 
 #: fast kernel vs the solve_ivp reference on stop distance (tests/test_physics.py)
 SIM_TOL_REL = 0.005
@@ -86,10 +88,10 @@ def test_oracle_is_never_beaten(rail, slope):
 def test_best_fixed_is_the_lock_free_optimum():
     sc = make_scenario("slope-20", rail="dirty")
     r = best_fixed_torque(sc, magnet=True)
-    assert r.stopped and 1000 < r.torque_nm < 2000
+    assert r.run.stopped and 1000 < r.torque_nm < 2000
     at = simulate(sc, FixedProgram(r.torque_nm, True)).summary()
     assert not at["wheel_lock"]
-    assert at["stop_distance_m"] == pytest.approx(r.stop_distance_m, rel=1e-3)
+    assert at["stop_distance_m"] == pytest.approx(r.run.distance_m, rel=1e-3)
     above = simulate(sc, FixedProgram(r.torque_nm + 15.0, True)).summary()
     assert above["wheel_lock"]  # a little more torque locks
     below = simulate(sc, FixedProgram(r.torque_nm - 100.0, True)).summary()
@@ -97,7 +99,63 @@ def test_best_fixed_is_the_lock_free_optimum():
     # no magnet: less torque is lock-free, and the stop is longer
     r0 = best_fixed_torque(sc, magnet=False)
     assert r0.torque_nm < r.torque_nm
-    assert (r0.stop_distance_m or 1e9) > r.stop_distance_m
+    assert r0.run.distance_m > r.run.distance_m
+
+
+@pytest.mark.parametrize("slope,rail,magnet", [(10, "dirty", False), (20, "dirty", True)])
+def test_search_result_is_the_lock_threshold(slope, rail, magnet):
+    sc = make_scenario(f"slope-{slope}", rail=rail, mass_t=40.0)
+    th = best_fixed_torque(sc, magnet)
+    assert 0.0 < th.torque_nm < MAX_TORQUE_NM  # an interior threshold
+    assert th.lock_torque_nm == pytest.approx(th.torque_nm + SEARCH_TOL_NM)
+    assert not fixed_run(sc, th.torque_nm, magnet).locked  # just below: no lock
+    assert fixed_run(sc, th.torque_nm + SEARCH_TOL_NM, magnet).locked  # just above: locks
+    assert fixed_run(sc, th.torque_nm - 50.0, magnet).distance_m > th.run.distance_m
+    # a hint (from another train) saves runs but gives the same torque
+    hinted = best_fixed_torque(sc, magnet, hint_nm=th.torque_nm + 300.0)
+    assert hinted.torque_nm == th.torque_nm
+
+
+def test_search_is_capped_by_the_torque_range():
+    th = best_fixed_torque(make_scenario("slope-20", rail="dry", mass_t=40.0), True)
+    assert th.torque_nm == MAX_TORQUE_NM and th.lock_torque_nm is None and not th.run.locked
+    assert th.runs == 1
+
+
+@pytest.mark.parametrize("magnet", [False, True])
+def test_best_fixed_is_the_same_torque_in_evaluate_and_in_mass(magnet):
+    spec = "best-fixed" + ("+magnet" if magnet else "")
+    sc = make_scenario("slope-30", rail="dirty", mass_t=37.0)
+    env = make_env(sc.config())
+    policy = load_policy(spec, env)
+    obs, _ = env.reset(seed=0)
+    assert env.unwrapped.sim.scenario.config() == sc.config()
+    action, _ = policy.predict(obs)
+    torque_evaluate = policy.command(env.unwrapped.sim.scenario)[0]
+    assert action[0] == pytest.approx(torque_action(torque_evaluate, MAX_TORQUE_NM), abs=1e-6)
+    runner = BestFixedRunner(magnet)
+    runner(make_scenario(sc, mass_t=60.0))  # another train first: mass then searches from its hint
+    torque_mass = runner(sc).torque_nm
+    assert torque_mass == torque_evaluate
+    # and the torque that `mass` reports at the allowable mass is that search's too
+    res = allowable_mass(30, policy=spec)
+    at = make_scenario(None, slope_permille=30, mass_t=res.allowable_mass_t, device_available=magnet)
+    assert res.torque_nm == best_fixed_torque(at, magnet).torque_nm
+
+
+def test_load_only_device_is_a_parameter():
+    sc = make_scenario("slope-30", mass_t=30.0)
+    full, load = run_params(sc), run_params(sc, pole_friction=False)
+    assert load.magnet.friction_force_n == 0.0 < full.magnet.friction_force_n
+    assert load.magnet.extra_wheel_load_n == full.magnet.extra_wheel_load_n > 0.0
+    with_pole, load_only = (fixed_run(sc, 1000.0, True, pole_friction=f) for f in (True, False))
+    off = fixed_run(sc, 1000.0, False)
+    assert with_pole.stopped and load_only.stopped and off.stopped
+    # the pole friction shortens the stop a lot; below the lock threshold the extra load alone
+    # adds only a little rolling resistance
+    assert with_pole.distance_m < 0.5 * load_only.distance_m
+    assert load_only.distance_m < off.distance_m
+    assert load_only.distance_m == pytest.approx(off.distance_m, rel=0.03)
 
 
 def test_feasibility_from_the_oracle():
@@ -146,10 +204,31 @@ def test_per_axle_actions():
 
 
 @pytest.mark.parametrize("bad", ["fixed", "fixed:-5", "fixed:abc", "best-fixed+sand", "ppo",
-                                 "no/such/model.zip", "fixed:3000"])
+                                 "no/such/model.zip", "fixed:3000", "fixed:1e9", "fixed:",
+                                 "best-fixed+load", "fixed:900+load"])
 def test_unknown_or_bad_specs(bad):
     with pytest.raises(ValueError):
         load_policy(bad)
+
+
+@pytest.mark.parametrize("bad", ["fixed:-5", "fixed:1e9", "fixed:99999", "fixed:nan"])
+def test_fixed_torque_out_of_range_names_the_range(bad):
+    with pytest.raises(ValueError, match=r"\[0, 2000\] N m") as err:
+        parse_spec(bad)
+    assert "unknown policy" not in str(err.value) and bad in str(err.value)
+
+
+def test_one_spec_grammar():
+    assert parse_spec("fixed:1147").label == "fixed:1147"
+    p = parse_spec("fixed:1147.0+magnet")
+    assert (p.kind, p.torque_nm, p.magnet, p.pole_friction, p.label) == \
+        ("fixed", 1147.0, True, True, "fixed:1147+magnet")
+    p = parse_spec("best-fixed+load")
+    assert (p.kind, p.magnet, p.pole_friction, p.label) == ("best-fixed", True, False, "best-fixed+load")
+    assert parse_spec("slip").kind == "slip" and parse_spec("oracle").label == "oracle"
+    shipped = parse_spec("default")  # the shipped model, labelled by its algorithm, not its path
+    assert shipped.kind == "model" and shipped.path.endswith("ppo_default.zip")
+    assert shipped.label == "ppo" and parse_spec(shipped.path).label == "ppo"
 
 
 def test_bad_inputs():

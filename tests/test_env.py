@@ -17,9 +17,10 @@ import pytest
 import envs  # noqa: F401  (registers the env)
 from envs.mine_train_env import (
     DEFAULT_RANDOMIZATION, DEFAULT_REWARD_WEIGHTS, OBS_NAMES, OBS_SCALE, REWARD_KEYS,
-    SENSOR_OBS_NAMES, MineTrainBrakingEnv, action_to_torque, estimate_stop_distance, obs_index,
-    torque_to_action,
+    SENSOR_OBS_NAMES, MineTrainBrakingEnv, action_to_torque, obs_index, torque_to_action,
 )
+from envs.physics.estimates import estimate_stop_distance
+from envs.physics.measure import MI
 from envs.scenarios import scenario_names
 from envs.simulate import simulate
 
@@ -136,7 +137,7 @@ def test_fixed_program_matches_simulate_paper_stage2():
     assert term and info["stopped"] and info["success"] and cost == 0.0
     assert info["stop_distance_m"] == pytest.approx(ref["stop_distance_m"], abs=1e-6)
     assert info["time_s"] == pytest.approx(ref["stop_time_s"], abs=1e-6)
-    assert info["feasible"] is True
+    assert info["feasible_estimate"] is True
 
 
 def test_never_braking_overshoots_and_fixed_torque_stops_with_higher_return():
@@ -201,35 +202,30 @@ def test_dt_option_sub_steps_the_physics():
 
 
 def test_observation_is_scaled_physics_and_sim_exposes_truth():
-    from envs.physics import model as M
-
     env = gym.make(ENV_ID, scenario="paper-stage2")
     env.reset(seed=0)
     for _ in range(30):
         obs, _, _, _, info = env.step(np.array([0.2, 1.0], np.float32))
     sim = env.unwrapped.sim
-    s = sim.state
-    assert obs[obs_index("speed")] == pytest.approx(s[M.NQ + M.IX] / OBS_SCALE["speed"], rel=1e-6)
+    m = sim.measurements
+    assert obs[obs_index("speed")] == pytest.approx(m[MI["v"]] / OBS_SCALE["speed"], rel=1e-6)
     assert obs[obs_index("distance")] * 40.0 == pytest.approx(info["distance_m"], rel=1e-6)
     assert obs[obs_index("distance_left")] == pytest.approx(1.0 - obs[obs_index("distance")],
                                                             abs=1e-6)
     assert obs[obs_index("time")] * 60.0 == pytest.approx(3.0, abs=1e-9)
     assert obs[obs_index("magnet_on_rail")] == 1.0 and obs[obs_index("magnet_lowering")] == 1.0
     assert obs[obs_index("load_11")] * 25000 > 28000  # 25 kN + the magnet's extra load
-    assert obs[obs_index("torque_1")] * 2000 == pytest.approx(s[M.IM], rel=1e-6)
+    assert obs[obs_index("torque_1")] * 2000 == pytest.approx(m[MI["torque_1"]], rel=1e-6)
     assert obs[obs_index("decel")] > 0
     assert sim.scenario.name == "paper-stage2" and sim.params.track.slope_permille == 35.0
     assert sim.p.shape[0] > 50
 
 
 def test_sensors_mode_noise_and_wheel_speeds():
-    from envs.physics import model as M
-
     clean = gym.make(ENV_ID, scenario="slope-10", observation="sensors", sensor_noise=0.0)
     clean.reset(seed=0)
     obs, *_ = clean.step(np.array([0.0, -1.0], np.float32))
-    s = clean.unwrapped.sim.state
-    omega_r = s[M.NQ + M.IPW] * clean.unwrapped.sim.params.loco.wheel_radius_m
+    omega_r = clean.unwrapped.sim.measurements[MI["wheel_speed_11"]]
     assert obs[obs_index("wheel_speed_11", "sensors")] * 5.0 == pytest.approx(omega_r, rel=1e-6)
     noisy = gym.make(ENV_ID, scenario="slope-10", observation="sensors")
     o1, _ = noisy.reset(seed=1)
@@ -266,7 +262,7 @@ def test_randomized_default_uses_np_random_only():
             assert all(rng[0] <= v <= rng[1] for v in vals) and len(set(vals)) == 30
         else:
             assert set(vals) <= set(rng) and len(set(vals)) > 1
-    feas = [env.reset(seed=s)[1]["feasible"] for s in range(60)]
+    feas = [env.reset(seed=s)[1]["feasible_estimate"] for s in range(60)]
     assert True in feas and False in feas
 
 
@@ -291,7 +287,7 @@ def test_feasibility_estimate_brackets_fixed_programs():
             "device_available": False}
     env = gym.make(ENV_ID, scenario=hard)
     _, info = env.reset(seed=0)
-    assert info["feasible"] is False
+    assert info["feasible_estimate"] is False
     for tq in (600.0, 1200.0, 2000.0):
         assert not run_fixed(env, tq, True)[2]["success"]
     u = env.unwrapped
@@ -462,3 +458,30 @@ def test_rejected_action_leaves_the_episode_unchanged():
     for _ in range(5):
         act = np.array([0.1, 1.0], np.float32)
         assert np.array_equal(a.step(act)[0], b.step(act)[0])
+
+
+def test_infos_share_no_object_and_passive_checker_is_silent():
+    rail = {"mu0": 0.2, "A": 0.3, "B": 0.5, "kA": 0.5, "kS": 0.2}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the passive checker warns on shared info objects
+        env = gym.make(ENV_ID, scenario={"rail": rail})
+        _, i0 = env.reset(seed=0)
+        _, _, _, _, i1 = env.step(np.array([0.0, -1.0], np.float32))
+        _, _, _, _, i2 = env.step(np.array([0.0, -1.0], np.float32))
+    assert i0["scenario"]["rail"] == i1["scenario"]["rail"] == rail
+    assert i0["scenario"]["rail"] is not i1["scenario"]["rail"]
+    assert i1["scenario"] is not i2["scenario"]
+    assert i1["reward_components"] is not i2["reward_components"]
+
+
+@pytest.mark.parametrize("where", ["scenario", "options", "randomize"])
+@pytest.mark.parametrize("field", ["torque_nm", "magnet"])
+def test_controller_fields_are_rejected_by_name(where, field):
+    value = 500.0 if field == "torque_nm" else True
+    with pytest.raises(ValueError, match=field):
+        if where == "scenario":
+            gym.make(ENV_ID, scenario={field: value})
+        elif where == "randomize":
+            gym.make(ENV_ID, randomize={field: [value]})
+        else:
+            gym.make(ENV_ID).reset(seed=0, options={field: value})

@@ -8,7 +8,7 @@ import math
 import pytest
 
 from envs.scenarios import make_scenario
-from train.mass import BestFixedRunner, allowable_mass, label, run_fixed
+from train.mass import BestFixedRunner, allowable_mass, check_spec, label, run_fixed
 from train.methodology import methodology_mass, methodology_variants, peak_adhesion
 from train.sweep import mass_sweep, parallel_map
 
@@ -85,12 +85,12 @@ def test_methodology_gain_grows_with_slope():
 # simulation: bisection over the full model
 # ---------------------------------------------------------------------------
 def test_simulated_mass_falls_as_slope_rises():
-    masses = [allowable_mass(s, policy="fixed:1100").allowable_mass_t for s in (5, 20, 35, 50)]
+    masses = [allowable_mass(s, policy="fixed:1000").allowable_mass_t for s in (5, 20, 35, 50)]
     assert all(m > 0 for m in masses)
     assert masses[0] > masses[1] > masses[2] > masses[3]
 
 
-@pytest.mark.parametrize("policy", ["fixed:1100", "best-fixed"])
+@pytest.mark.parametrize("policy", ["fixed:1000", "best-fixed"])
 def test_one_percent_heavier_fails_one_percent_lighter_stops(policy):
     res = allowable_mass(30, policy=policy)
     assert res.limit is None and res.failing_mass_t > res.allowable_mass_t
@@ -100,8 +100,8 @@ def test_one_percent_heavier_fails_one_percent_lighter_stops(policy):
         heavy = runner(make_scenario(base, mass_t=1.01 * res.allowable_mass_t))
         light = runner(make_scenario(base, mass_t=0.99 * res.allowable_mass_t))
     else:
-        heavy = run_fixed(make_scenario(base, mass_t=1.01 * res.allowable_mass_t), 1100.0, False)
-        light = run_fixed(make_scenario(base, mass_t=0.99 * res.allowable_mass_t), 1100.0, False)
+        heavy = run_fixed(make_scenario(base, mass_t=1.01 * res.allowable_mass_t), 1000.0, False)
+        light = run_fixed(make_scenario(base, mass_t=0.99 * res.allowable_mass_t), 1000.0, False)
     assert not heavy.success and not heavy.wheel_lock and heavy.distance_m >= 40.0
     assert light.success and light.stopped and light.distance_m <= 40.0
     assert res.stop_distance_m == pytest.approx(40.0, abs=0.5)  # the critical train uses the whole path
@@ -109,8 +109,8 @@ def test_one_percent_heavier_fails_one_percent_lighter_stops(policy):
 
 def test_device_raises_the_allowable_mass_on_every_slope():
     for s in (0, 10, 20, 30, 40, 50):
-        without = allowable_mass(s, policy="fixed:1100").allowable_mass_t
-        with_dev = allowable_mass(s, policy="fixed:1100+magnet").allowable_mass_t
+        without = allowable_mass(s, policy="fixed:1000").allowable_mass_t
+        with_dev = allowable_mass(s, policy="fixed:1000+magnet").allowable_mass_t
         assert with_dev > without > 0, s
     # the paper's variants, and the load-only device between them (pole friction off)
     b = allowable_mass(40, policy="best-fixed")
@@ -150,8 +150,28 @@ def test_bad_inputs_raise_clear_errors():
     assert label("oracle", device=False) == "oracle[no-device]"
 
 
+def test_mass_takes_the_one_spec_grammar(capsys):
+    from train.cli import main
+
+    assert label("fixed:1147.0+load") == "fixed:1147+load"
+    assert label("best-fixed+load") == "best-fixed+load"
+    assert label("default") == "ppo" and label("default", device=False) == "ppo[no-device]"
+    check_spec("default")  # the shipped model, as in evaluate
+    for bad in ("fixed:-5", "fixed:1e9"):
+        with pytest.raises(ValueError, match=r"\[0, 2000\] N m"):
+            check_spec(bad)
+    capsys.readouterr()
+    assert main(["mass", "--slopes", "40", "--policy", "fixed:-5", "--workers", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "[0, 2000] N m" in err and "unknown policy" not in err
+    with pytest.raises(SystemExit):
+        main(["mass", "--help"])
+    helptext = " ".join(capsys.readouterr().out.split())
+    assert "+load" in helptext and "default" in helptext
+
+
 def _sweep_rows(backend: str) -> list[dict]:
-    return mass_sweep(["fixed:1100"], [10, 40], workers=2, backend=backend)
+    return mass_sweep(["fixed:1000"], [10, 40], workers=2, backend=backend)
 
 
 def test_ray_sweep_equals_process_pool():
@@ -165,21 +185,21 @@ def test_ray_sweep_equals_process_pool():
     assert [r["slope_permille"] for r in pool] == [10.0, 40.0]
     assert on_ray == pool  # deterministic: the same numbers, bit for bit
     assert pool[0]["allowable_mass_t"] > pool[1]["allowable_mass_t"]
-    serial = mass_sweep(["fixed:1100"], [10, 40], workers=1)
+    serial = mass_sweep(["fixed:1000"], [10, 40], workers=1)
     assert serial == pool
 
 
 def test_mass_command_json(capsys):
     from train.cli import main
 
-    rc = main(["mass", "--slopes", "40", "--policy", "fixed:1100", "--policy", "fixed:1100+magnet",
+    rc = main(["mass", "--slopes", "40", "--policy", "fixed:1000", "--policy", "fixed:1000+magnet",
                "--workers", "1", "--json", "--methodology"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) >= {"best-fixed", "fixed:1100", "fixed:1100+magnet", "methodology:no-device",
+    assert set(out) >= {"best-fixed", "fixed:1000", "fixed:1000+magnet", "methodology:no-device",
                         "methodology:device-adhesion", "methodology:device-full"}
     ref = out["best-fixed"]["40"]["allowable_mass_t"]
-    row = out["fixed:1100+magnet"]["40"]
+    row = out["fixed:1000+magnet"]["40"]
     assert row["increment_t"] == pytest.approx(row["allowable_mass_t"] - ref)
     assert row["increment_pct"] == pytest.approx(100 * (row["allowable_mass_t"] / ref - 1))
     assert out["best-fixed"]["40"]["increment_t"] == 0.0

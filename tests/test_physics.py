@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 
 from envs.physics import model as M
-from envs.physics.integrators import step
-from envs.physics.params import P_C_N13, RAIL_CONDITIONS, TrainParams, pack
+from envs.physics.batch import TrainBatch
+from envs.physics.measure import MI
+from envs.physics.params import RAIL_CONDITIONS, TrainParams, creep_coefficient, pack
+from envs.rules import LOCK_SLIP
 from envs.scenarios import make_scenario
-from envs.simulate import LOCK_SLIP, FixedProgram, simulate
+from envs.simulate import FixedProgram, simulate
 
 
 @pytest.fixture(scope="module")
@@ -29,48 +31,52 @@ def stage2():
 
 def _settle(p: np.ndarray, magnet: float, seconds: float = 3.0) -> np.ndarray:
     """Integrate a train standing on the track (speed 0) and return the wheel loads."""
-    s = M.initial_state(p, 0.0)
-    acc, act, aux = np.empty(M.NQ), np.empty(6), np.empty(M.NA)
-    mag = np.full(4, magnet)
-    for _ in range(int(seconds / 1e-3)):
-        step(s, np.zeros(2), mag, p, 1e-3, acc, act, aux)
-    M.evaluate(s, np.zeros(2), mag, p, acc, act, aux)
-    return aux[M.A_N:M.A_N + 4].copy()
+    batch = TrainBatch(1)
+    batch.reset_row(0, p, 0.0)
+    batch.magnet_cmd[0] = magnet
+    batch.hold(0, 1e-3, int(seconds / 1e-3))
+    return batch.meas[0, MI["load_11"]:MI["load_11"] + 4].copy()
+
+
+def _C(ad) -> float:
+    """Polach's C Q^(1/3) of the locomotive's wheel on rail `ad`."""
+    return creep_coefficient(ad, TrainParams().loco.wheel_radius_m)
 
 
 def test_wheel_load_at_rest_level_track():
     p = pack(make_scenario("paper-stage1", slope_permille=0.0).params())
     assert np.allclose(_settle(p, 0.0), 25000.0, rtol=0.005)
-    # lowering the device passes N_F = f_m F_pr tan(gamma) = 4000 N to every wheel
-    assert np.allclose(_settle(p, 1.0), 29000.0, rtol=0.005)
+    # at rest nothing slides, so the thrust carries no friction and adds no load
+    assert np.allclose(_settle(p, 1.0), 25000.0, rtol=0.005)
+    # while the sections slide, N_F = F_m tan(gamma) = 4000 N reaches every wheel
+    tr = simulate("paper-stage2", t_end=5.0)
+    assert np.allclose(tr.N[-1], 29000.0, rtol=0.005)
 
 
 def test_polach_law_dirty_rail_matches_paper_forces():
     ad = RAIL_CONDITIONS["dirty"]
-    p = pack(TrainParams(adhesion=ad))
     Q, v = 25000.0, 3.0
     V = math.sqrt(v * v + 0.05**2)
     u = np.linspace(1e-5, v, 20001)
-    F = np.array([M.polach(Q, ui, V, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, p[P_C_N13])[0] for ui in u])
+    F = np.array([M.polach(Q, ui, V, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, _C(ad))[0] for ui in u])
     assert F.max() == pytest.approx(4450.0, rel=0.01)  # paper: peak 4450 N
     assert F[-1] == pytest.approx(1640.0, rel=0.01)  # paper: locked wheel 1640 N
     assert 0.005 < u[np.argmax(F)] / v < 0.1  # the peak lies at small slip
     # odd in the slip velocity, and the returned slope is the derivative
-    f_pos, k_pos = M.polach(Q, 0.02, V, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, p[P_C_N13])
-    f_neg, _ = M.polach(Q, -0.02, V, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, p[P_C_N13])
+    f_pos, k_pos = M.polach(Q, 0.02, V, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, _C(ad))
+    f_neg, _ = M.polach(Q, -0.02, V, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, _C(ad))
     assert f_neg == pytest.approx(-f_pos)
     d = 1e-7
-    fd = (M.polach(Q, 0.02 + d, V, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, p[P_C_N13])[0]
-          - M.polach(Q, 0.02 - d, V, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, p[P_C_N13])[0]) / (2 * d)
+    fd = (M.polach(Q, 0.02 + d, V, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, _C(ad))[0]
+          - M.polach(Q, 0.02 - d, V, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, _C(ad))[0]) / (2 * d)
     assert k_pos == pytest.approx(fd, rel=1e-5)
 
 
 def test_rail_conditions_are_ordered():
-    p = pack(TrainParams())
     peaks = {}
     for name, ad in RAIL_CONDITIONS.items():
         u = np.linspace(1e-4, 3.0, 3000)
-        peaks[name] = max(M.polach(25000.0, ui, 3.0, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, p[P_C_N13])[0]
+        peaks[name] = max(M.polach(25000.0, ui, 3.0, ad.mu0, ad.A, ad.B, ad.kA, ad.kS, _C(ad))[0]
                           for ui in u)
     assert peaks["dirty"] < peaks["wet"] < peaks["sanded"] < peaks["dry"]
 
@@ -100,16 +106,12 @@ def test_paper_stage2_no_lock_and_stops_short(stage1, stage2):
 
 
 def _lock_torque(magnet: bool) -> float:
-    """Largest constant torque per wheel that does not lock a wheel (bisection)."""
-    lo, hi = 800.0, 2000.0
-    for _ in range(12):
-        mid = 0.5 * (lo + hi)
-        tr = simulate(make_scenario("paper-stage1", torque_nm=mid, magnet=magnet), t_end=8.0)
-        if np.max(tr.slip) > LOCK_SLIP:
-            hi = mid
-        else:
-            lo = mid
-    return lo
+    """Largest constant torque per wheel that does not lock a wheel (the project's one search)."""
+    from envs.physics.runs import lock_threshold
+
+    return lock_threshold(make_scenario("paper-stage1").params(), 3.0, magnet,
+                          x_max_m=150.0, t_end_s=8.0, check_s=0.01, tol_nm=1.0,
+                          max_torque_nm=2000.0).torque_nm
 
 
 def test_safe_torque_rises_about_15_percent_with_device():
@@ -152,16 +154,18 @@ def test_fast_integrator_matches_reference():
 
 
 def test_fast_integrator_matches_reference_through_lockup():
-    sc = make_scenario("paper-stage1", slope_permille=5.0, torque_nm=1500.0)
-    fast = simulate(sc, t_end=20.0)
-    ref = simulate(sc, t_end=20.0, integrator="reference", rtol=1e-7, atol=1e-8)
+    sc = make_scenario("paper-stage1", slope_permille=5.0)
+    fast = simulate(sc, FixedProgram(1500.0), t_end=20.0)
+    ref = simulate(sc, FixedProgram(1500.0), t_end=20.0, integrator="reference", rtol=1e-7,
+                   atol=1e-8)
     assert fast.summary()["wheel_lock"] and ref.summary()["wheel_lock"]
     assert fast.summary()["stop_distance_m"] == pytest.approx(ref.summary()["stop_distance_m"], rel=0.005)
 
 
 def test_locked_train_slides_to_a_clean_standstill():
     # level track, a torque far past adhesion: wheels lock, the train slides to a stop
-    tr = simulate(make_scenario("paper-stage1", slope_permille=0.0, torque_nm=2500.0), t_end=60.0)
+    tr = simulate(make_scenario("paper-stage1", slope_permille=0.0), FixedProgram(2500.0),
+                  t_end=60.0)
     assert tr.stopped and tr.summary()["wheel_lock"]
     assert np.all(np.isfinite(tr.states))
     after_lock = tr.v[np.argmax(tr.slip[:, 0] > 0.95):]
@@ -184,7 +188,7 @@ def test_same_inputs_same_trajectory_bit_for_bit():
     ({"slope_permille": 60.0}, "slope_permille"),
     ({"slope_permille": float("nan")}, "slope_permille"),
     ({"rail": "icy"}, "icy"),
-    ({"torque_nm": float("nan")}, "torque_nm"),
+    ({"torque_nm": 1147.0}, "torque_nm"),  # a braking-program field, not a scenario's
     ({"speed_m_s": -1.0}, "speed_m_s"),
     ({"wheels": 6}, "wheels"),
 ])

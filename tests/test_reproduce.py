@@ -7,8 +7,8 @@ import os
 import numpy as np
 import pytest
 
-from train.reproduce import (PAPER, force_at_torque, reproduce, save_figure, stage_figures, stage_run,
-                             write_text)
+from train.reproduce import (PAPER, fig5_mode, force_at_torque, reproduce, save_figure, stage_figures,
+                             stage_run, write_text)
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -45,6 +45,14 @@ def test_fig5_points_follow_torque_then_saturate():
     f_high, locked_high, peak = force_at_torque(1800.0, False)
     assert not locked_low and f_low == pytest.approx((600.0 + 0.26 * 0.007 * 25000.0) / 0.26, rel=0.08)
     assert locked_high and f_high < 0.5 * PAPER["stage1"]["peak_force_n"] < peak
+
+
+def test_fig5_safe_torque_is_the_lock_threshold_of_its_runs():
+    # the one search (1 N m) over the runs that mark the plotted points (ramp + 3 s)
+    mode = fig5_mode(False, (600.0,))
+    assert 1000.0 < mode.safe_torque_nm < 1147.0  # the paper's 1147 N m locks
+    assert not force_at_torque(mode.safe_torque_nm, False)[1]
+    assert force_at_torque(mode.safe_torque_nm + 1.0, False)[1]
 
 
 def test_stage_figures_match_the_paper_to_within_tolerance():

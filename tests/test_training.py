@@ -139,3 +139,14 @@ def test_compare_runs_end_to_end_on_a_saved_model(trained, tmp_path, capsys):
         assert (tmp_path / f).stat().st_size > 0
     data = json.loads((tmp_path / "results.json").read_text())
     assert data["oracle"]["all"]["episodes"] == 11  # slopes 0, 5, ..., 50
+
+
+def test_train_api_keeps_one_run_per_folder(tmp_path):
+    (tmp_path / "notes.txt").write_text("not a run")
+    with pytest.raises(ValueError, match="not empty"):
+        train("ppo", 64, EASY, out=tmp_path, eval_freq=0, progress_bar=False)
+    with pytest.raises(ValueError, match="not a training run's"):
+        train("ppo", 64, EASY, out=tmp_path, eval_freq=0, progress_bar=False, overwrite=True)
+    with pytest.raises(ValueError, match="no saved model"):
+        train("ppo", 64, EASY, out=tmp_path, eval_freq=0, progress_bar=False, resume=True)
+    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]

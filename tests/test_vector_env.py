@@ -148,7 +148,7 @@ def test_sb3_adapter_equals_dummy_vec_env():
                 assert np.array_equal(x["terminal_observation"], y["terminal_observation"])
                 n_trunc += y["TimeLimit.truncated"]
                 n_term += not y["TimeLimit.truncated"]
-            for k in INFO_KEYS + ("stop_distance_m", "feasible", "scenario",
+            for k in INFO_KEYS + ("stop_distance_m", "feasible_estimate", "scenario",
                                   "reward_components"):
                 assert x[k] == y[k], k
     assert n_term >= 1 and n_trunc >= 1
@@ -200,3 +200,49 @@ def test_vector_render_rgb_array():
     frame = venv.render()
     assert frame.dtype == np.uint8 and frame.shape[2] == 3 and frame.std() > 5
     venv.close()
+
+
+def _mask_layout(infos: dict) -> dict:
+    """Each `_key` mask of a batched info dict (nested dicts too), as lists."""
+    out = {}
+    for k, v in infos.items():
+        if k.startswith("_"):
+            out[k] = np.asarray(v).tolist()
+        elif isinstance(v, dict):
+            out[k] = _mask_layout(v)
+    return out
+
+
+def test_same_step_final_info_masks_match_sync_vector_env():
+    n, kw = 3, {"scenario": "slope-10"}
+    native = MineTrainBrakingVectorEnv(num_envs=n, autoreset_mode="SameStep", **kw)
+    sync = gym.vector.SyncVectorEnv([lambda: gym.make(ENV_ID, **kw) for _ in range(n)],
+                                    autoreset_mode=AutoresetMode.SAME_STEP)
+    native.reset(seed=4)
+    sync.reset(seed=4)
+    # the trains stop at different steps: 1600, 1100 and 800 N m
+    a = np.array([[0.6, -1.0], [0.1, -1.0], [-0.2, -1.0]], np.float32)
+    finals = 0
+    for _ in range(400):
+        *_, i1 = native.step(a)
+        *_, i2 = sync.step(a)
+        assert ("final_info" in i1) == ("final_info" in i2)
+        if "final_info" in i2:
+            f1, f2 = i1["final_info"], i2["final_info"]
+            assert i1["_final_info"].tolist() == i2["_final_info"].tolist()
+            assert _mask_layout(f1)["_stopped"] == _mask_layout(f2)["_stopped"]
+            assert sum(_mask_layout(f1)["_stopped"]) == 1  # only the finished train is marked
+            for k in ("stopped", "success", "distance_m", "end_reason"):
+                assert np.array_equal(f1[k], f2[k]), k
+            finals += 1
+    assert finals >= n  # every train stopped at least once, each on its own step
+
+
+def test_infos_are_fresh_objects_on_every_step():
+    rail = {"mu0": 0.2, "A": 0.3, "B": 0.5, "kA": 0.5, "kS": 0.2}
+    venv = MineTrainBrakingVectorEnv(num_envs=2, scenario={"rail": rail})
+    _, i0 = venv.reset(seed=0)
+    *_, i1 = venv.step(np.zeros((2, 2), np.float32))
+    assert i0["scenario"]["rail"][0] is not i1["scenario"]["rail"][0]
+    assert i0["scenario"]["rail"][0] == i1["scenario"]["rail"][0]
+    assert i0["reward_components"] is not i1["reward_components"]

@@ -31,20 +31,55 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: OSErrors that a user's path or file causes: exit 2 like other bad input (others exit 1)
+USER_OS_ERRORS = (FileNotFoundError, FileExistsError, IsADirectoryError, NotADirectoryError,
+                  PermissionError)
+
+
+def _prog(argv: list[str] | None) -> str:
+    """``minebrake <command>`` for messages, from the raw arguments."""
+    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
+    return f"minebrake {words[0]}" if words and words[0] in _command_names() else "minebrake"
+
+
+def _command_names() -> list[str]:
+    return [name.rsplit(".", 1)[-1].removesuffix("_cmd") for name in COMMANDS]
+
+
+def _os_message(exc: OSError) -> str:
+    """One line; for a move (os.replace of a temp file), the target path."""
+    path = exc.filename2 or exc.filename
+    return f"{exc.strerror}: {path}" if exc.strerror and path else str(exc)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run one command; bad input exits 2 with one line, Ctrl-C exits 130 with one line."""
+    prog = _prog(argv)
     try:
-        return int(args.func(args) or 0)
-    except (ValueError, TypeError) as exc:  # bad input: a clear message, no traceback
-        print(f"minebrake {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except ModuleNotFoundError as exc:
-        if exc.name not in RL_MODULES:
-            raise
-        print(f"minebrake {args.command}: error: needs the RL stack ({exc.name} is missing): "
-              "pip install -e '.[rl]'", file=sys.stderr)
-        return 2
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        try:
+            return int(args.func(args) or 0)
+        except (ValueError, TypeError) as exc:  # bad input: a clear message, no traceback
+            print(f"{prog}: error: {exc}", file=sys.stderr)
+            return 2
+        except OSError as exc:  # a path the user gave, or the disk: one line, no traceback
+            print(f"{prog}: error: {_os_message(exc)}", file=sys.stderr)
+            return 2 if isinstance(exc, USER_OS_ERRORS) else 1
+        except ModuleNotFoundError as exc:
+            if exc.name not in RL_MODULES:
+                raise
+            print(f"{prog}: error: needs the RL stack ({exc.name} is missing): "
+                  "pip install -e '.[rl]'", file=sys.stderr)
+            return 2
+    except KeyboardInterrupt as exc:  # Ctrl-C: `train` says where the model of its steps went
+        detail = str(exc)
+        print(f"{prog}: interrupted" + (f"; {detail}" if detail else ""), file=sys.stderr)
+        # A Ctrl-C inside exec() of a string during an import (dataclasses, namedtuple) leaves
+        # CPython's "unhandled KeyboardInterrupt" flag set, and under `python -m` the process
+        # would then die by SIGINT instead of exiting 130; a string exec() clears the flag.
+        exec("pass")  # noqa: S102
+        return 130
 
 
 if __name__ == "__main__":

@@ -5,6 +5,11 @@ defaults below (sized to finish, evaluation included, in about 15 minutes on 2 c
 then evaluates it beside fixed torque 1147 N m (magnet off and on), best fixed torque
 (magnet off and on), slip control and the oracle on the `slopes` set (0..50 per mille)
 with randomized rail conditions, prints the table and where the CSV and plots are.
+
+The PPO run goes to ``OUT/ppo``. The main job owns OUT: a second `compare` into the same OUT
+says so and replaces the previous comparison (its run folder and its reports) before it trains,
+so no file of the old run is ever reported as the new one's. Files in OUT/ppo that a training
+run does not write are never deleted: the command refuses instead.
 """
 
 from __future__ import annotations
@@ -12,11 +17,13 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
 COMPARE_TIMESTEPS = 1_000_000  # PPO env steps of the default run (~8 min on 2 cores)
 COMPARE_EPISODES = 8  # per slope scenario
 BASELINES = ("fixed:1147", "fixed:1147+magnet", "best-fixed", "best-fixed+magnet", "slip", "oracle")
+#: what a comparison writes in OUT besides the run folder OUT/ppo
+REPORTS = ("results.csv", "results.md", "results.json", "episodes.csv", "stop_vs_slope.png",
+           "trajectories_paper-stage2.png")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -40,17 +47,26 @@ def run(args: argparse.Namespace) -> int:
     from .evaluate_cmd import resolve
     from .evaluation import (evaluate, overall_markdown, plot_stop_vs_slope, plot_trajectories,
                              record_trajectories, summarize, write_reports)
+    from .files import check_out_dir
+    from .training import prepare_run_folder, train
 
     if args.timesteps < 1 or args.episodes < 1 or args.workers < 1:
         raise ValueError("--timesteps, --episodes and --workers must be >= 1")
-    out = Path(args.out)
+    if args.n_envs is not None and args.n_envs < 1:
+        raise ValueError(f"--n-envs must be >= 1, got {args.n_envs}")
+    out = check_out_dir(args.out, "--out")  # before any training or evaluation
+    ppo = out / "ppo"
+    if args.model is None:
+        if ppo.is_dir() and any(ppo.iterdir()):
+            _say(f"replacing the previous comparison in {out} (its PPO run and reports)")
+        prepare_run_folder(ppo, overwrite=True)  # nothing of an old comparison stays
+        for name in REPORTS:
+            (out / name).unlink(missing_ok=True)
     t0 = time.time()
     if args.model is None:
-        from .training import train
-
         _say(f"1/3 training PPO for {args.timesteps} steps on the randomized scenarios "
-             f"(out: {out / 'ppo'}) ...")
-        model = str(train("ppo", args.timesteps, None, args.seed, args.n_envs, out / "ppo",
+             f"(out: {ppo}) ...")
+        model = str(train("ppo", args.timesteps, None, args.seed, args.n_envs, ppo,
                           progress_bar=True))
         _say(f"    trained in {time.time() - t0:.0f} s: {model}")
     else:
@@ -65,9 +81,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"\r    {done}/{total} episodes", end="", file=sys.stderr, flush=True)
 
     t1 = time.time()
-    eps = evaluate(policies, "slopes", args.episodes, args.seed, True, workers=args.workers,
-                   progress=progress)
-    print(file=sys.stderr)
+    try:
+        eps = evaluate(policies, "slopes", args.episodes, args.seed, True, workers=args.workers,
+                       progress=progress)
+    finally:  # end the progress line, also on Ctrl-C or an error
+        print(file=sys.stderr)
     for e in eps:
         e.policy = names.get(e.policy, e.policy)
     _say(f"    evaluated in {time.time() - t1:.0f} s")

@@ -42,11 +42,17 @@ def resolve(specs: list[str]) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     from .evaluation import (evaluate, plot_stop_vs_slope, plot_trajectories, record_trajectories,
                              summarize, to_markdown, write_reports)
+    from .files import check_out_dir
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    check_out_dir(args.out, "--out")  # before any evaluation; reports are written at the end
+    if not args.no_plots:
+        from envs.scenarios import make_scenario
+
+        make_scenario(args.plot_scenario)  # a bad --plot-scenario fails now, not after the work
     policies = resolve(args.policy)
     scenarios = args.scenarios or ["slopes"]
 
@@ -54,10 +60,12 @@ def run(args: argparse.Namespace) -> int:
         if not args.json:
             print(f"\r  evaluated {done}/{total} episodes ({pol})", end="", file=sys.stderr, flush=True)
 
-    eps = evaluate(policies, scenarios, args.episodes, args.seed, not args.fixed_rail,
-                   workers=args.workers, progress=progress, backend=args.backend)
-    if not args.json:
-        print(file=sys.stderr)
+    try:
+        eps = evaluate(policies, scenarios, args.episodes, args.seed, not args.fixed_rail,
+                       workers=args.workers, progress=progress, backend=args.backend)
+    finally:  # end the progress line, also on Ctrl-C or an error
+        if not args.json:
+            print(file=sys.stderr)
     summary = summarize(eps)
     paths = write_reports(summary, eps, args.out)
     if not args.no_plots:

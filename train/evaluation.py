@@ -1,9 +1,10 @@
 """Evaluation of braking policies on scenario sets: episodes, metrics, tables and plots.
 
 One episode = one `MineTrainBraking-v0` run of a policy (a baseline or a saved model, see
-`agents.loading`) from ``reset(seed=...)`` to the end. The `slopes` set with randomized rail
-conditions draws, for slope scenario j and episode i, a rail condition from
-``default_rng([seed, j, i])``, so every policy meets exactly the same episodes.
+`agents.loading`) from ``reset(seed=...)`` to the end. A set that declares random rails
+(`slopes`, see `envs.scenarios.SCENARIO_SETS`) draws, for slope scenario j and episode i, a
+rail condition from ``default_rng([seed, j, i])``, so every policy meets exactly the same
+episodes; a named scenario (``paper-stage1``, ``slope-20``) always keeps its own rail.
 Metrics per (policy, scenario): success rate (stopped within 40 m, no lock-up), the same on
 feasible episodes (the oracle stops them: `agents.baselines.feasible`), mean and worst stop
 distance (the distance covered when the train did not stop), share of time with a locked
@@ -23,12 +24,14 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from envs.physics.measure import MI
 from envs.registration import ENV_ID
-from envs.scenarios import BRAKING_PATH_LIMIT_M, Scenario, make_scenario, scenario_set
+from envs.rules import BRAKING_PATH_LIMIT_M
+from envs.scenarios import RAILS, Scenario, make_scenario, scenario_set, set_randomizes_rail
 
 from .files import atomic_savefig, atomic_write
 
-RAILS = ("dry", "wet", "dirty", "sanded")
+_ON_RAIL = slice(MI["on_rail_11"], MI["on_rail_11"] + 4)
 
 
 # ---------------------------------------------------------------------------
@@ -77,20 +80,24 @@ class EpisodeSpec:
 
 def episode_specs(scenarios: str | Sequence[str], episodes: int, seed: int = 0,
                   randomize_rail: bool = True) -> list[EpisodeSpec]:
-    """The episodes of an evaluation: per scenario of the set(s), `episodes` seeded runs."""
+    """The episodes of an evaluation: per scenario of the set(s), `episodes` seeded runs.
+
+    `randomize_rail` draws the rails of the sets that declare random rails (``slopes``);
+    False keeps every scenario's own rail. Named scenarios always keep theirs.
+    """
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be a positive int, got {episodes!r}")
     names = [scenarios] if isinstance(scenarios, str) else list(scenarios)
     if not names:
         raise ValueError("no scenarios given")
-    scs: list[Scenario] = []
+    scs: list[tuple[Scenario, bool]] = []
     for n in names:
-        scs.extend(scenario_set(n))
+        scs.extend((sc, randomize_rail and set_randomizes_rail(n)) for sc in scenario_set(n))
     out = []
-    for j, sc in enumerate(scs):
+    for j, (sc, random_rail) in enumerate(scs):
         for i in range(episodes):
             cfg = sc.config()
-            if randomize_rail:
+            if random_rail:
                 cfg["rail"] = RAILS[int(np.random.default_rng([seed, j, i]).integers(len(RAILS)))]
             out.append(EpisodeSpec(sc.name, cfg, int(seed * 100003 + j * 1009 + i)))
     return out
@@ -102,8 +109,7 @@ def run_episode(policy: Any, env: Any, seed: int, scenario_name: str = "",
     """One episode of `policy` on `env` (reset with `seed`); with `record` also the
     trajectory of the paper's Fig. 3/4 quantities at every control step."""
     from agents.baselines import feasible as oracle_feasible
-
-    from envs.physics import model as M
+    from envs.simulate import measurements
 
     obs, info = env.reset(seed=seed)
     if hasattr(policy, "bind"):
@@ -112,17 +118,12 @@ def run_episode(policy: Any, env: Any, seed: int, scenario_name: str = "",
         policy.reset()
     sim = env.unwrapped.sim
     sc = sim.scenario
-    dt = float(env.unwrapped.setup.dt)
+    dt = float(env.unwrapped.config.dt)
     total, steps, lock_steps, mag_on, peak_slip = 0.0, 0, 0, 0.0, float(info["max_slip"])
-    rows: list[tuple] = []
-    acc, act, aux = np.empty(M.NQ), np.empty(6), np.empty(M.NA)
+    rows: list[dict[str, Any]] = []
 
     def snap(t: float) -> None:
-        s = sim.state
-        mg = (s[M.ILAM:M.ILAM + 4] > 0).astype(float) * 1.0
-        M.evaluate(s, s[M.IM:M.IM + 2].copy(), mg, sim.p, acc, act, aux)
-        rows.append((t, s[M.IM], s[M.IM + 1], *aux[M.A_N:M.A_N + 4], *aux[M.A_SLIP:M.A_SLIP + 4],
-                     *aux[M.A_F:M.A_F + 4], s[M.NQ + M.IX], s[M.IX]))
+        rows.append({"t": t, **measurements(sim.measurements)})
 
     if record:
         snap(0.0)
@@ -134,8 +135,7 @@ def run_episode(policy: Any, env: Any, seed: int, scenario_name: str = "",
         total += float(reward)
         steps += 1
         lock_steps += int(info["cost"] > 0)
-        s = sim.state
-        mag_on += dt * float(np.mean(s[M.ILAM:M.ILAM + 4] >= 1.0 - 1e-12))
+        mag_on += dt * float(np.mean(sim.measurements[_ON_RAIL]))
         peak_slip = max(peak_slip, float(info["max_slip"]))
         if record:
             snap(float(info["time_s"]))
@@ -152,9 +152,8 @@ def run_episode(policy: Any, env: Any, seed: int, scenario_name: str = "",
         end_reason=str(info.get("end_reason", "")))
     traj = None
     if record:
-        a = np.array(rows)
-        traj = {"t": a[:, 0], "torque": a[:, 1:3], "N": a[:, 3:7], "slip": a[:, 7:11],
-                "F": a[:, 11:15], "v": a[:, 15], "x": a[:, 16]}
+        traj = {k: np.array([r[k] for r in rows]) for k in ("t", "torque", "N", "slip", "F",
+                                                            "v", "x")}
     return ep, traj
 
 
@@ -171,15 +170,16 @@ def _policy_env_kwargs(policy: Any, env_kwargs: Mapping[str, Any] | None) -> dic
 def _run_jobs(spec: str, jobs: list[EpisodeSpec], env_kwargs: Mapping[str, Any] | None
               ) -> list[Episode]:
     """Run `jobs` for one policy spec in this process (one env per distinct scenario)."""
-    from agents.loading import load_policy
+    from agents.loading import load_policy, parse_spec
 
     policy = load_policy(spec)
+    label = parse_spec(spec).label
     kw = _policy_env_kwargs(policy, env_kwargs)
     out = []
     for job in jobs:
         env = make_env(job.config, **kw)
         try:
-            ep, _ = run_episode(policy, env, job.seed, job.scenario, spec)
+            ep, _ = run_episode(policy, env, job.seed, job.scenario, label)
         finally:
             env.close()
         out.append(ep)
@@ -382,18 +382,19 @@ def record_trajectories(policies: Sequence[str], scenario: Any, seed: int = 0,
                         env_kwargs: Mapping[str, Any] | None = None
                         ) -> dict[str, dict[str, np.ndarray]]:
     """One recorded episode per policy on `scenario` (name or config)."""
-    from agents.loading import load_policy
+    from agents.loading import load_policy, parse_spec
 
     sc = make_scenario(scenario)
     out = {}
     for spec in policies:
         pol = load_policy(spec)
+        label = parse_spec(spec).label
         env = make_env(sc.config(), **_policy_env_kwargs(pol, env_kwargs))
         try:
-            _, traj = run_episode(pol, env, seed, sc.name, spec, record=True)
+            _, traj = run_episode(pol, env, seed, sc.name, label, record=True)
         finally:
             env.close()
-        out[spec] = traj
+        out[label] = traj
     return out
 
 

@@ -1,5 +1,8 @@
 """Atomic file output: every report, table, figure and model is written to a temporary
-file in the target folder and moved into place with os.replace, so nothing is half-written."""
+file in the target folder and moved into place with os.replace, so nothing is half-written.
+
+`check_out_dir` checks an output folder before any work, so a bad path fails at once
+with one line naming the flag."""
 
 from __future__ import annotations
 
@@ -38,3 +41,27 @@ def atomic_savefig(fig: Any, path: str | os.PathLike, **kw: Any) -> Path:
     buf = io.BytesIO()
     fig.savefig(buf, format=Path(path).suffix.lstrip(".") or "png", **kw)
     return atomic_write(path, buf.getvalue())
+
+
+def check_out_dir(path: str | os.PathLike, flag: str = "--out") -> Path:
+    """`path` if it is a writable folder or one that can be created; else a ValueError
+    naming `flag` and the path. Creates nothing (the folder is made when first written)."""
+    p = Path(path)
+    try:
+        if p.exists() and not p.is_dir():
+            raise ValueError(f"{flag} {p}: is a file, not a folder")
+        base = p
+        while not base.exists() and base != base.parent:  # the nearest existing ancestor
+            base = base.parent
+        if base.exists() and not base.is_dir():
+            raise ValueError(f"{flag} {p}: {base} is a file, not a folder")
+        if base == p:  # the folder exists: can a file be made in it?
+            fd, tmp = tempfile.mkstemp(dir=p, prefix=".minebrake-probe-")
+            os.close(fd)
+            os.unlink(tmp)
+        else:  # can the missing folders be made?
+            os.rmdir(tempfile.mkdtemp(dir=base, prefix=".minebrake-probe-"))
+    except OSError as exc:
+        why = exc.strerror or str(exc)
+        raise ValueError(f"{flag} {p}: not a writable folder ({why})") from None
+    return p

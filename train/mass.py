@@ -1,18 +1,20 @@
 """Train mass allowable for braking, by simulation: bisection over the full model.
 
 `allowable_mass(slope, rail, speed, policy, device=...)` finds the largest trailing car
-mass that `policy` stops within the 40 m braking path without a wheel lock-up (relative
-slip above `envs.simulate.LOCK_SLIP` at any sample). Policies:
+mass that `policy` stops within the 40 m braking path without a wheel lock-up (the rules of
+`envs.rules`). Policies (the spec grammar is `agents.loading.parse_spec`):
 
-* ``"fixed:<Nm>[+magnet]"`` - a constant torque per wheel, run with `envs.simulate`;
+* ``"fixed:<Nm>[+magnet]"`` - a constant torque per wheel: `agents.baselines.fixed_run`;
 * ``"best-fixed[+magnet]"`` - at *every* trial mass, the constant torque that stops that
-  train shortest without lock-up (the largest lock-free torque, found by bisection);
-* ``"+load"`` instead of ``"+magnet"`` - the device lowered with its pole-shoe friction set
-  to zero: only the extra wheel load N_F acts (the gain the paper's methodology counts);
+  train shortest without lock-up: the lock threshold of `agents.baselines.best_fixed_torque`,
+  the same search as ``best-fixed`` in ``evaluate``;
+* ``"+load"`` instead of ``"+magnet"`` - the device lowered with its pole-shoe braking off
+  (``MagnetDevice.pole_shoe_braking = 0``): only the extra wheel load N_F acts (the gain the
+  paper's methodology counts);
 * a controller ``callable(t, meas) -> (torque, magnet)`` - run with `envs.simulate`;
-* any object with SB3's ``predict`` (baselines, loaded models), or another name or model
-  path that ``agents.loading.load_policy`` knows (``slip``, ``oracle``, ``train/models/...``)
-  - run as episodes of the MineTrainBraking env with the trial mass as its scenario.
+* any object with SB3's ``predict`` (baselines, loaded models), or another spec
+  (``slip``, ``oracle``, ``default``, a model path) - run as episodes of the
+  MineTrainBraking env with the trial mass as its scenario.
 
 The bisection assumes success is monotone in mass (a heavier train needs more braking); it
 returns a bracket ``[allowable_mass_t, failing_mass_t]`` whose width is below `rel_tol`.
@@ -21,28 +23,24 @@ returns a bracket ``[allowable_mass_t, failing_mass_t]`` whose width is below `r
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import asdict, dataclass, field
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from agents.baselines import fixed_torque_run
-from envs.physics import model as M
-from envs.physics.params import P_F_m, RAIL_CONDITIONS, pack
-from envs.scenarios import BRAKING_PATH_LIMIT_M, MASS_RANGE_T, Scenario, make_scenario
-from envs.simulate import LOCK_SLIP, FixedProgram, simulate
+from agents.baselines import RUN_T_END_S, best_fixed_torque, fixed_run, run_success
+from agents.loading import PolicySpec, parse_spec
+from envs.physics.params import RAIL_CONDITIONS
+from envs.physics.runs import FixedRun
+from envs.rules import BRAKING_PATH_LIMIT_M, MAX_TORQUE_NM, is_locked, is_success
+from envs.scenarios import MASS_RANGE_T, Scenario, make_scenario
+from envs.simulate import simulate
 
 from .methodology import methodology_variants
 
-#: Torque range of the fixed-torque searches: the env's action range (agents' best-fixed).
-DEFAULT_MAX_TORQUE_NM = 2000.0
 DEFAULT_REL_TOL = 2e-3  # bracket width / mass: +1 % is beyond the bracket, -1 % inside the stopping side
-T_END_S = 120.0  # a run that has not stopped by then fails
-DT_OUT_S = 0.05  # slip sampled every 50 ms for the lock-up check (a lock-up persists for seconds)
-
-_FIXED_RE = re.compile(r"^fixed:(\d+(?:\.\d*)?)(\+magnet|\+load)?$")
-_BEST_RE = re.compile(r"^best-fixed(\+magnet|\+load)?$")
+T_END_S = RUN_T_END_S  # a run that has not stopped by then fails
+DT_OUT_S = 0.05  # controllers and env policies: slip sampled every 50 ms for the lock-up check
 
 
 @dataclass(frozen=True)
@@ -57,32 +55,21 @@ class RunOutcome:
     torque_nm: float | None = None  # the constant torque used (fixed variants)
 
 
-def _outcome(stopped: bool, distance: float, max_slip: float, torque: float | None = None) -> RunOutcome:
-    lock = bool(max_slip > LOCK_SLIP)
-    ok = bool(stopped and distance <= BRAKING_PATH_LIMIT_M and not lock)
-    return RunOutcome(ok, bool(stopped), float(distance), lock, float(max_slip), torque)
+def _outcome(stopped: bool, distance: float, locked: bool, max_slip: float,
+             torque: float | None = None) -> RunOutcome:
+    ok = bool(is_success(stopped, distance, locked))
+    return RunOutcome(ok, bool(stopped), float(distance), bool(locked), float(max_slip), torque)
+
+
+def _run_outcome(run: FixedRun) -> RunOutcome:
+    return RunOutcome(run_success(run), run.stopped, run.distance_m, run.locked, run.max_slip,
+                      run.torque_nm)
 
 
 def run_fixed(sc: Scenario, torque_nm: float, magnet: bool, pole_friction: bool = True) -> RunOutcome:
-    """A constant-torque run of `sc` (stopped once past the 40 m limit: it has failed).
-
-    pole_friction=False: the "load-only" device - the lowered sections add the wheel load
-    N_F but their pole-shoe friction F_m is set to 0 (what the paper's methodology counts).
-    """
-    use_mag = bool(magnet and sc.device_available)
-    if pole_friction or not use_mag:
-        tr = simulate(sc, FixedProgram(torque_nm, use_mag), t_end=T_END_S,
-                      max_distance_m=BRAKING_PATH_LIMIT_M, dt_out=DT_OUT_S)
-        return _outcome(tr.stopped, float(tr.x[-1]), float(np.max(tr.slip)), float(torque_nm))
-    tp = sc.params()
-    p = pack(tp)
-    p[P_F_m] = 0.0
-    h = tp.numerics.dt_s
-    n = max(1, int(round(DT_OUT_S / h)))  # slip sampled as in the simulate() runs
-    stopped, dist, _, max_slip = fixed_torque_run(p, M.initial_state(p, sc.speed_m_s),
-                                                  float(torque_nm), True, T_END_S,
-                                                  BRAKING_PATH_LIMIT_M, h, n)
-    return _outcome(stopped, dist, max_slip, float(torque_nm))
+    """A constant-torque run of `sc` (`agents.baselines.fixed_run`: it ends at a lock-up, at
+    the stop or past twice the 40 m path). pole_friction=False: the load-only device."""
+    return _run_outcome(fixed_run(sc, torque_nm, magnet, pole_friction=pole_friction))
 
 
 class Runner:
@@ -96,75 +83,45 @@ class Runner:
         raise NotImplementedError
 
 
-def _suffix(magnet: bool, pole_friction: bool) -> str:
-    return ("+magnet" if pole_friction else "+load") if magnet else ""
-
-
 class FixedTorqueRunner(Runner):
+    """One constant torque at every mass (the torque is checked by the spec grammar)."""
+
     def __init__(self, torque_nm: float, magnet: bool, pole_friction: bool = True) -> None:
-        t = float(torque_nm)
-        if not math.isfinite(t) or t < 0:
-            raise ValueError(f"fixed torque must be a finite torque >= 0 N m, got {torque_nm!r}")
-        self.torque_nm, self.magnet, self.pole_friction = t, bool(magnet), bool(pole_friction)
-        self.name = f"fixed:{t:g}" + _suffix(self.magnet, self.pole_friction)
+        spec = parse_spec(f"fixed:{float(torque_nm)!r}" + _suffix(magnet, pole_friction))
+        self.torque_nm, self.magnet, self.pole_friction = float(torque_nm), bool(magnet), bool(pole_friction)
+        self.name = spec.label
 
     def __call__(self, sc: Scenario) -> RunOutcome:
         self.evaluations += 1
         return run_fixed(sc, self.torque_nm, self.magnet, self.pole_friction)
 
 
+def _suffix(magnet: bool, pole_friction: bool) -> str:
+    return ("+magnet" if pole_friction else "+load") if magnet else ""
+
+
 class BestFixedRunner(Runner):
-    """Best constant torque, re-searched for each scenario: the largest lock-free torque.
+    """Best constant torque, re-searched for each scenario: `agents.baselines.best_fixed_torque`
+    (the lock threshold), hinted with the last threshold found (it hardly moves with mass;
+    the hint only saves runs, the torque is the same)."""
 
-    Without lock-up the stop distance falls as the torque rises, so the shortest lock-free
-    stop is at the lock threshold; it is bracketed (around the last threshold found, which
-    hardly moves with mass) and bisected to `tol_nm`.
-    """
-
-    def __init__(self, magnet: bool, max_torque_nm: float = DEFAULT_MAX_TORQUE_NM,
-                 tol_nm: float = 1.0, pole_friction: bool = True) -> None:
+    def __init__(self, magnet: bool, max_torque_nm: float = MAX_TORQUE_NM,
+                 pole_friction: bool = True) -> None:
         if not (math.isfinite(max_torque_nm) and max_torque_nm > 0):
             raise ValueError(f"max_torque_nm must be positive, got {max_torque_nm!r}")
-        if not (math.isfinite(tol_nm) and tol_nm > 0):
-            raise ValueError(f"tol_nm must be positive, got {tol_nm!r}")
-        self.magnet, self.max_torque_nm, self.tol_nm = bool(magnet), float(max_torque_nm), float(tol_nm)
+        self.magnet, self.max_torque_nm = bool(magnet), float(max_torque_nm)
         self.pole_friction = bool(pole_friction)
         self.name = "best-fixed" + _suffix(self.magnet, self.pole_friction)
         self._hint: float | None = None
 
     def search(self, sc: Scenario) -> RunOutcome:
         """The outcome at the best constant torque for `sc`."""
-        runs: dict[float, RunOutcome] = {}
-
-        def run(t: float) -> RunOutcome:
-            if t not in runs:
-                self.evaluations += 1
-                runs[t] = run_fixed(sc, t, self.magnet, self.pole_friction)
-            return runs[t]
-
-        top = self.max_torque_nm
-        if not run(top).wheel_lock:
-            return run(top)
-        step = 4.0
-        if self._hint is not None:
-            lo, hi = max(self._hint - step, 0.0), min(self._hint + step, top)
-            while lo > 0.0 and run(lo).wheel_lock:
-                lo, step = max(lo - 2 * step, 0.0), 2 * step
-            step = 4.0
-            while hi < top and not run(hi).wheel_lock:
-                hi, step = min(hi + 2 * step, top), 2 * step
-        else:
-            lo, hi = 0.0, top
-        if run(lo).wheel_lock:  # locks even at zero torque: no fixed program can help
-            return run(lo)
-        while hi - lo > self.tol_nm:
-            mid = 0.5 * (lo + hi)
-            if run(mid).wheel_lock:
-                hi = mid
-            else:
-                lo = mid
-        self._hint = lo
-        return run(lo)
+        th = best_fixed_torque(sc, self.magnet, self.max_torque_nm, pole_friction=self.pole_friction,
+                               hint_nm=self._hint)
+        self.evaluations += th.runs
+        if th.lock_torque_nm is not None and not th.run.locked:
+            self._hint = th.torque_nm
+        return _run_outcome(th.run)
 
     __call__ = search
 
@@ -181,7 +138,7 @@ class ControllerRunner(Runner):
         self.evaluations += 1
         tr = simulate(sc, self.controller, t_end=T_END_S, max_distance_m=BRAKING_PATH_LIMIT_M,
                       dt_out=DT_OUT_S)
-        return _outcome(tr.stopped, float(tr.x[-1]), float(np.max(tr.slip)))
+        return _outcome(tr.stopped, float(tr.x[-1]), bool(tr.locked.any()), float(np.max(tr.slip)))
 
 
 class EnvRunner(Runner):
@@ -227,7 +184,7 @@ class EnvRunner(Runner):
             pol.reset()
         state, start = None, np.ones(1, dtype=bool)
         max_slip, done, steps = float(info.get("max_slip", 0.0)), False, 0
-        max_steps = int(round(T_END_S / env.setup.dt))
+        max_steps = int(round(T_END_S / env.config.dt))
         while not done and steps < max_steps:
             steps += 1
             action, state = pol.predict(obs, state=state, episode_start=start, deterministic=True)
@@ -237,36 +194,33 @@ class EnvRunner(Runner):
             done = bool(term or trunc)
         stop = info.get("stop_distance_m")
         dist = float(stop if stop is not None else info.get("distance_m", math.inf))
-        out = _outcome(stop is not None, dist, max_slip)
-        if bool(info.get("wheel_lock", False)) and not out.wheel_lock:
-            out = RunOutcome(False, out.stopped, dist, True, max_slip)
-        return out
+        return _outcome(stop is not None, dist, bool(info.get("wheel_lock", False)), max_slip)
+
+
+def _spec_runner(ps: PolicySpec, device: bool | None) -> tuple[Runner, bool]:
+    """(runner, device fitted) for a parsed spec."""
+    if ps.fixed_program:
+        if device is not None and ps.magnet and not device:
+            raise ValueError(f"policy {ps.label!r} uses the magnet: it needs device=True, "
+                             f"got device={device!r}")
+        runner = (FixedTorqueRunner(float(ps.torque_nm), ps.magnet, ps.pole_friction)
+                  if ps.kind == "fixed" else BestFixedRunner(ps.magnet, pole_friction=ps.pole_friction))
+        return runner, ps.magnet
+    return EnvRunner(ps.path or ps.kind, name=ps.label), True if device is None else bool(device)
 
 
 def parse_policy(policy: Any, device: bool | None = None) -> tuple[Runner, bool]:
-    """(runner, device fitted) for a policy spec, object or controller.
+    """(runner, device fitted) for a policy spec (`agents.loading.parse_spec`), object or
+    controller.
 
-    The fixed variants fit the device exactly when they use the magnet (``+magnet``);
-    controllers and env policies get ``device`` (default True: they decide on the magnet).
+    The fixed variants fit the device exactly when they use the magnet (``+magnet``,
+    ``+load``); controllers and env policies get ``device`` (default True: they decide on
+    the magnet).
     """
     if isinstance(policy, Runner):
         return policy, True if device is None else bool(device)
     if isinstance(policy, str):
-        spec = policy.strip()
-        m = _FIXED_RE.match(spec)
-        b = _BEST_RE.match(spec)
-        if m or b:
-            suffix = (m or b).group(2 if m else 1)
-            magnet, friction = bool(suffix), suffix != "+load"
-            if device is not None and magnet and not device:
-                raise ValueError(f"policy {spec!r} uses the magnet: it needs device=True, got device={device!r}")
-            runner = (FixedTorqueRunner(float(m.group(1)), magnet, friction) if m
-                      else BestFixedRunner(magnet, pole_friction=friction))
-            return runner, magnet
-        if spec.startswith("fixed") or spec.startswith("best-fixed"):
-            raise ValueError(f"bad policy spec {policy!r}: use fixed:<Nm>[+magnet|+load] "
-                             "or best-fixed[+magnet|+load]")
-        return EnvRunner(spec), True if device is None else bool(device)
+        return _spec_runner(parse_spec(policy), device)
     if hasattr(policy, "predict"):
         return EnvRunner(policy), True if device is None else bool(device)
     if callable(policy):
@@ -276,13 +230,7 @@ def parse_policy(policy: Any, device: bool | None = None) -> tuple[Runner, bool]
 
 def check_spec(spec: str) -> None:
     """Raise ValueError now for a spec that names neither a baseline nor a saved model."""
-    runner, _ = parse_policy(spec)
-    if isinstance(runner, EnvRunner):
-        from agents.loading import is_baseline, resolve_model_path
-
-        if not (is_baseline(spec) or resolve_model_path(spec) is not None):
-            raise ValueError(f"unknown policy {spec!r}: not a saved model path and not one of "
-                             "fixed:<Nm>[+magnet|+load], best-fixed[+magnet|+load], slip, oracle")
+    parse_spec(spec)
 
 
 def label(policy: Any, device: bool | None = None) -> str:
@@ -290,8 +238,7 @@ def label(policy: Any, device: bool | None = None) -> str:
     runner, dev = parse_policy(policy, device)
     if isinstance(runner, (FixedTorqueRunner, BestFixedRunner)):
         return runner.name
-    name = policy if isinstance(policy, str) else runner.name
-    return name if dev else f"{name}[no-device]"
+    return runner.name if dev else f"{runner.name}[no-device]"
 
 
 @dataclass(frozen=True)
@@ -342,7 +289,7 @@ def allowable_mass(slope_permille: float, rail: str = "dirty", speed_m_s: float 
                          f"got {mass_min_t!r}, {mass_max_t!r}")
     runner, dev = parse_policy(policy, device)
     base = make_scenario(None, slope_permille=slope_permille, rail=rail, speed_m_s=speed_m_s,
-                         curve_radius_m=curve_radius_m, device_available=dev, magnet=False)
+                         curve_radius_m=curve_radius_m, device_available=dev)
     cache: dict[float, RunOutcome] = {}
     runs_before = runner.evaluations
 

@@ -23,8 +23,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rail", default="dirty", help="rail condition: dry, wet, dirty, sanded")
     p.add_argument("--speed", type=float, default=3.0, help="initial speed, m/s")
     p.add_argument("--policy", action="append", dest="policies", metavar="P",
-                   help="fixed:<Nm>[+magnet], best-fixed[+magnet], slip, oracle or a saved model "
-                        "path; repeatable (default: best-fixed and best-fixed+magnet)")
+                   help="fixed:<Nm>[+magnet|+load], best-fixed[+magnet|+load] (+load: the device's "
+                        "extra wheel load only, no pole-shoe braking), slip, oracle, default (the "
+                        "shipped PPO model) or a saved model path; repeatable (default: best-fixed "
+                        "and best-fixed+magnet)")
     p.add_argument("--device", choices=["on", "off", "both"], default="both",
                    help="device fitted for policies that decide on the magnet (slip, oracle, models)")
     p.add_argument("--workers", type=int, default=None, help="parallel workers (default: CPU count)")

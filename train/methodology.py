@@ -25,7 +25,7 @@ import numpy as np
 
 from envs.physics.model import peak_creep_force
 from envs.physics.params import G0, RAIL_CONDITIONS, Adhesion, TrainParams, check_number, pack
-from envs.scenarios import BRAKING_PATH_LIMIT_M
+from envs.rules import BRAKING_PATH_LIMIT_M
 
 #: (1 + gamma): rotating-mass factor of mine trains; 1000 (1 + gamma) / g = 110 in the
 #: textbook form of the braking condition.

@@ -22,8 +22,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from envs.scenarios import BRAKING_PATH_LIMIT_M, make_scenario
-from envs.simulate import LOCK_SLIP, FixedProgram, Trajectory, simulate
+from agents.baselines import best_fixed_torque, fixed_run
+from envs.rules import BRAKING_PATH_LIMIT_M
+from envs.scenarios import make_scenario
+from envs.simulate import PAPER_PROGRAMS, FixedProgram, Trajectory, simulate
 
 from .files import atomic_savefig, atomic_write
 from .mass import allowable_mass
@@ -103,14 +105,15 @@ def six_panels(tr: Trajectory, title: str) -> Any:
 
 
 def stage_run(name: str) -> Trajectory:
-    """The paper's stage run: its fixed program, until the stop or 30 s / 100 m."""
-    return simulate(make_scenario(name), t_end=30.0, max_distance_m=100.0)
+    """The paper's stage run (``paper-stage1`` / ``paper-stage2``): its fixed program
+    (`envs.simulate.PAPER_PROGRAMS`), until the stop or 30 s / 100 m."""
+    return simulate(make_scenario(name), PAPER_PROGRAMS[name], t_end=30.0, max_distance_m=100.0)
 
 
 def stage_figures(tr: Trajectory) -> dict[str, float | None]:
     """The figures of a stage run that the paper quotes."""
     F, slip, t = tr.F[:, 0], tr.slip[:, 0], tr.t
-    locked = slip > LOCK_SLIP
+    locked = tr.locked[:, 0]
     i_lock = int(np.argmax(locked)) if locked.any() else None
     i_peak = int(np.argmax(F[: i_lock + 1] if i_lock is not None else F))
     moving = tr.v > 0.1
@@ -142,17 +145,24 @@ class Fig5Mode:
     torques: np.ndarray
     force: np.ndarray  # braking force on wheel 11 after the ramp (the sliding force if locked)
     locked: np.ndarray
-    safe_torque_nm: float  # the largest torque without lock-up over the whole run
+    safe_torque_nm: float  # the largest torque without lock-up over the ramp + FIG5_HOLD_S
     lock_force_n: float  # the force at the lock-up point (peak of the run just above it)
     adhesion_limit_n: float  # psi N at the static wheel load (+ N_F in mode 2)
 
 
+#: Fig. 5 judges lock-up over the torque ramp and this long after it, s
+FIG5_HOLD_S = 3.0
+
+
 def force_at_torque(torque: float, magnet: bool, base: str = "paper-stage1") -> tuple[float, bool, float]:
-    """(force on wheel 11 after the torque ramp, locked?, peak force): one constant-torque run."""
-    sc = make_scenario(base, torque_nm=torque, magnet=magnet)
+    """(force on wheel 11 after the torque ramp, locked?, peak force) at a constant torque.
+
+    Lock-up from the one constant-torque run (`agents.baselines.fixed_run`) over the ramp
+    + :data:`FIG5_HOLD_S`; the forces from a trajectory over the same time."""
+    sc = make_scenario(base)
     ramp = torque / sc.params().actuators.torque_rate_nm_s
-    tr = simulate(sc, FixedProgram(torque, magnet), t_end=ramp + 3.0, max_distance_m=150.0)
-    locked = bool(np.max(tr.slip) > LOCK_SLIP)
+    tr = simulate(sc, FixedProgram(torque, magnet), t_end=ramp + FIG5_HOLD_S, max_distance_m=150.0)
+    locked = fixed_run(sc, torque, magnet, hold_s=FIG5_HOLD_S).locked
     window = (tr.t >= tr.t[-1] - 0.5) & (tr.v > 0.1)
     if not window.any():
         window = tr.v > 0.1
@@ -160,27 +170,20 @@ def force_at_torque(torque: float, magnet: bool, base: str = "paper-stage1") -> 
     return f, locked, float(tr.peak_force_n[0])
 
 
-def fig5_mode(magnet: bool, torques: Sequence[float], base: str = "paper-stage1",
-              tol_nm: float = 1.0) -> Fig5Mode:
-    """One mode of Fig. 5; the largest safe torque is bisected with the same runs (lock-up
-    within the torque ramp + 3 s) that give the plotted forces."""
-    sc = make_scenario(base, magnet=magnet)
-    res = [force_at_torque(float(t), magnet, base) for t in torques]
-    lo, hi = 0.0, float(sc.params().actuators.max_torque_nm)
-    if not force_at_torque(hi, magnet, base)[1]:
-        lo = hi
-    while hi - lo > tol_nm:
-        mid = 0.5 * (lo + hi)
-        if force_at_torque(mid, magnet, base)[1]:
-            hi = mid
-        else:
-            lo = mid
-    lock_peak = force_at_torque(hi, magnet, base)[2]
+def fig5_mode(magnet: bool, torques: Sequence[float], base: str = "paper-stage1") -> Fig5Mode:
+    """One mode of Fig. 5; the largest safe torque is the lock threshold
+    (`agents.baselines.best_fixed_torque`, up to the actuator's limit) of the same runs
+    (lock-up within the torque ramp + 3 s) that mark the plotted points."""
+    sc = make_scenario(base)
     tp = sc.params()
+    res = [force_at_torque(float(t), magnet, base) for t in torques]
+    th = best_fixed_torque(sc, magnet, tp.actuators.max_torque_nm, hold_s=FIG5_HOLD_S)
+    lock_at = th.lock_torque_nm if th.lock_torque_nm is not None else th.torque_nm
+    lock_peak = force_at_torque(lock_at, magnet, base)[2]
     n = tp.loco.static_wheel_load_n + (tp.magnet.extra_wheel_load_n if magnet else 0.0)
     psi = peak_adhesion(sc.rail, n, sc.speed_m_s)
     return Fig5Mode(magnet, np.asarray(torques, float), np.array([r[0] for r in res]),
-                    np.array([r[1] for r in res]), float(lo), float(lock_peak), psi * n)
+                    np.array([r[1] for r in res]), float(th.torque_nm), float(lock_peak), psi * n)
 
 
 def critical_safe_torques(slope_permille: float = 35.0, rail: str = "dirty",

@@ -23,6 +23,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .files import check_out_dir
+
+    check_out_dir(args.out, "--out")  # before any work; reproduction.md is written last
     res = reproduce(args.out, slopes=args.slopes, torques=args.torques, workers=args.workers,
                     backend=args.backend)
     if args.json:

@@ -6,7 +6,7 @@ import argparse
 import json
 
 from envs.scenarios import make_scenario, scenario_names
-from envs.simulate import simulate
+from envs.simulate import PAPER_PROGRAMS, FixedProgram, simulate
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -16,8 +16,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--slope", type=float, help="downhill slope, per mille (0..50)")
     p.add_argument("--rail", help="rail condition: dry, wet, dirty, sanded")
     p.add_argument("--speed", type=float, help="initial speed, m/s")
-    p.add_argument("--torque", type=float, help="braking torque command per wheel, N m")
-    p.add_argument("--magnet", choices=["on", "off"], help="lower the magnetic rail device")
+    p.add_argument("--torque", type=float,
+                   help="braking torque command per wheel, N m (default: the paper's 1147)")
+    p.add_argument("--magnet", choices=["on", "off"],
+                   help="lower the magnetic rail device (default: on for paper-stage2 only)")
+    p.add_argument("--load-transfer", choices=["on", "off"],
+                   help="load transfer between the axles (default: on, off for the paper's "
+                        "scenarios, which keep the paper's model)")
     p.add_argument("--t-end", type=float, default=60.0, help="simulated time limit, s")
     p.add_argument("--integrator", choices=["fast", "reference"], default="fast")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -27,11 +32,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     overrides = {k: v for k, v in {
         "mass_t": args.mass, "slope_permille": args.slope, "rail": args.rail,
-        "speed_m_s": args.speed, "torque_nm": args.torque,
-        "magnet": None if args.magnet is None else args.magnet == "on",
+        "speed_m_s": args.speed,
+        "load_transfer": None if args.load_transfer is None else args.load_transfer == "on",
     }.items() if v is not None}
     sc = make_scenario(args.scenario, **overrides)
-    summary = simulate(sc, t_end=args.t_end, integrator=args.integrator).summary()
+    # the braking program: the paper's for its scenarios (stage 1 for the others),
+    # with --torque / --magnet overriding its parts
+    base = PAPER_PROGRAMS.get(args.scenario, PAPER_PROGRAMS["paper-stage1"])
+    program = FixedProgram(base.torque_nm if args.torque is None else args.torque,
+                           base.magnet if args.magnet is None else args.magnet == "on")
+    summary = simulate(sc, program, t_end=args.t_end, integrator=args.integrator).summary()
     if args.json:
         print(json.dumps(summary))
     else:

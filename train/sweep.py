@@ -90,7 +90,9 @@ def mass_tasks(policies: Sequence[str], slopes: Sequence[float], rail: str = "di
                rel_tol: float | None = None) -> list[dict[str, Any]]:
     """The task list: every (policy, device, slope); device None = the policy's default.
     Fixed-torque variants get one task (their device follows ``+magnet``)."""
-    from .mass import DEFAULT_REL_TOL, _BEST_RE, _FIXED_RE
+    from agents.loading import parse_spec
+
+    from .mass import DEFAULT_REL_TOL
 
     if not policies:
         raise ValueError("no policies given")
@@ -101,7 +103,7 @@ def mass_tasks(policies: Sequence[str], slopes: Sequence[float], rail: str = "di
     for pol in policies:
         if not isinstance(pol, str):
             raise TypeError(f"sweep policies must be spec strings (they go to other processes), got {pol!r}")
-        fixed = bool(_FIXED_RE.match(pol) or _BEST_RE.match(pol))
+        fixed = parse_spec(pol).fixed_program
         for dev in ((None,) if fixed else devices):
             for s in slopes:
                 tasks.append(dict(slope_permille=float(s), rail=rail, speed_m_s=float(speed_m_s),

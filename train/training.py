@@ -5,6 +5,13 @@ adapter of `envs.sb3_vec`, else a DummyVecEnv of single envs), VecNormalize (sav
 the model), an EvalCallback on a fixed model-selection set (40 scenarios drawn once from
 the randomized training distribution) keeping the best model, checkpoints, TensorBoard
 logs and a progress bar.
+
+A run folder holds one run: `train` refuses a folder that is not empty unless asked to
+`overwrite` it (cleared first, and only if everything in it is a run's) or to `resume`
+(the latest saved state: checkpoint, interrupted or final model, with its VecNormalize
+statistics and step count). Ctrl-C saves ``interrupted_model.zip`` (with statistics and
+meta) and raises `TrainingInterrupted`. Checkpoints are a whole number of rollouts apart,
+at most `DEFAULT_CHECKPOINTS` per run unless asked for more.
 Hyperparameters come from ``train/config/<algo>.yaml`` (RL Zoo layout). Every model, its
 normalization statistics and its sidecar JSON are written atomically.
 
@@ -12,7 +19,12 @@ Output folder layout::
 
     out/best_model.zip  best_model_vecnormalize.pkl  best_model_meta.json
     out/final_model.zip final_model_vecnormalize.pkl final_model_meta.json
+    out/interrupted_model.zip ... (after Ctrl-C)
     out/checkpoints/    out/tb/    out/evaluations.npz
+
+Each ``*_meta.json`` records the run's id, algorithm, env settings, scenario, seed, target
+and done steps, the command that started it and, after a resume, ``resumed`` (where from,
+at which step, by which command).
 """
 
 from __future__ import annotations
@@ -20,10 +32,15 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import re
 import shlex
+import shutil
+import signal
 import sys
 import tempfile
+import threading
 import time
+import uuid
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -34,12 +51,28 @@ from agents.loading import ALGOS, meta_path, stats_path
 from envs.registration import ENV_ID
 
 from .evaluation import make_env
-from .files import default_mode
+from .files import check_out_dir, default_mode
 
 CONFIG_DIR = Path(__file__).with_name("config")
 #: keys of the yaml that are not algorithm constructor arguments
 _NON_ALGO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "env_kwargs", "eval_freq",
                   "n_eval_envs", "checkpoint_freq", "torch_threads", "numba_threads")
+#: checkpoints per run unless asked for another number
+DEFAULT_CHECKPOINTS = 10
+#: what a training run writes in its folder (``--overwrite`` clears nothing else)
+_RUN_ENTRY = re.compile(r"(best|final|interrupted)_model(\.zip|_vecnormalize\.pkl|_meta\.json)"
+                        r"|checkpoints|tb|evaluations\.npz|\.evaluations-partial\.npz"
+                        r"|\.tmp-.*|\.minebrake-probe-.*")
+_EVAL_PARTIAL = ".evaluations-partial"  # EvalCallback's np.savez target, moved into place
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C during training, raised once the model of the steps done is saved at `path`."""
+
+    def __init__(self, path: Path, timesteps_done: int) -> None:
+        super().__init__(f"saved the model of the {timesteps_done} steps done: {path} "
+                         f"(continue with: minebrake train --resume --out {path.parent})")
+        self.path, self.timesteps_done = path, timesteps_done
 
 
 def load_hyperparams(algo: str, path: str | os.PathLike | None = None) -> dict[str, Any]:
@@ -69,6 +102,112 @@ def linear_schedule(initial: float):
         return progress_remaining * initial
 
     return schedule
+
+
+# ---------------------------------------------------------------------------
+# the run folder
+# ---------------------------------------------------------------------------
+def _read_meta(model: Path) -> dict[str, Any] | None:
+    try:
+        meta = json.loads(meta_path(model).read_text())
+        int(meta["timesteps_done"])
+        return meta
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def latest_state(out: str | os.PathLike) -> tuple[Path, dict[str, Any]] | None:
+    """The saved state of the run in `out` with the most steps done (a checkpoint, the
+    interrupted or the final model, each with its statistics and meta), or None."""
+    out = Path(out)
+    cands = [*sorted((out / "checkpoints").glob("model_*_steps.zip")),
+             out / "interrupted_model.zip", out / "final_model.zip"]
+    best: tuple[int, int, Path, dict[str, Any]] | None = None
+    for order, p in enumerate(cands):
+        meta = _read_meta(p) if p.is_file() and stats_path(p).is_file() else None
+        if meta is not None:
+            key = (int(meta["timesteps_done"]), order)  # ties: the later kind of file
+            if best is None or key > best[:2]:
+                best = (*key, p, meta)
+    return None if best is None else (best[2], best[3])
+
+
+def prepare_run_folder(out: str | os.PathLike, *, overwrite: bool = False,
+                       resume: bool = False) -> tuple[Path, dict[str, Any]] | None:
+    """Check `out` before any training: a usable folder that is empty or missing; with
+    `overwrite`, cleared (only if all in it is a run's); with `resume`, the state to
+    continue from (see `latest_state`), returned. ValueError, naming the flag, otherwise."""
+    if overwrite and resume:
+        raise ValueError("--overwrite and --resume exclude each other")
+    out = check_out_dir(out)
+    entries = sorted(e.name for e in out.iterdir()) if out.is_dir() else []
+    if resume:
+        state = latest_state(out)
+        if state is None:
+            raise ValueError(f"--resume: no saved model of a run in {out} to continue from")
+        return state
+    if not entries:
+        return None
+    if not overwrite:
+        raise ValueError(f"--out {out} is not empty (a previous run?): add --resume to "
+                         "continue that run or --overwrite to replace it")
+    foreign = [e for e in entries if not _RUN_ENTRY.fullmatch(e)]
+    if foreign:
+        raise ValueError(f"--overwrite: {out} holds files that are not a training run's "
+                         f"({', '.join(foreign[:3])}); not clearing it")
+    for name in entries:
+        p = out / name
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+    return None
+
+
+def resume_plan(out: str | os.PathLike, *, algo: str | None = None, scenario: Any = None,
+                seed: int | None = None, n_envs: int | None = None,
+                timesteps: int | None = None) -> dict[str, Any]:
+    """How the run in `out` continues: its latest state (``path``, ``meta``), ``done`` and
+    ``total`` steps and its settings (``algo``, ``scenario``, ``seed``, ``n_envs``). Given
+    settings (not None) must match the run's; ValueError naming the flag otherwise."""
+    path, run = prepare_run_folder(out, resume=True)
+    for name, value in (("algo", algo), ("scenario", scenario), ("seed", seed), ("n_envs", n_envs)):
+        if value is not None and value != run.get(name):
+            raise ValueError(f"--resume: --{name.replace('_', '-')} {value!r} differs from the "
+                             f"run in {out} ({run.get(name)!r})")
+    done = int(run["timesteps_done"])
+    total = int(timesteps if timesteps is not None else run.get("timesteps", done))
+    if total <= done:
+        raise ValueError(f"--resume: the run in {out} has done {done} of its {total} steps; "
+                         "give a larger --timesteps to train it further")
+    return {"path": path, "meta": run, "done": done, "total": total, "algo": run.get("algo"),
+            "scenario": run.get("scenario"), "seed": run.get("seed"), "n_envs": run.get("n_envs")}
+
+
+def rollout_steps(model: Any) -> int:
+    """Env steps of one rollout of an SB3 `model`: n_steps x n_envs (PPO), train_freq steps
+    x n_envs (SAC / TD3; 1 x n_envs when train_freq counts episodes)."""
+    if hasattr(model, "n_steps"):
+        per = int(model.n_steps)
+    else:
+        tf = model.train_freq
+        per = int(tf.frequency) if str(tf.unit.value).startswith("step") else 1
+    return max(1, per) * int(model.n_envs)
+
+
+def checkpoint_period(timesteps: int, rollout: int, checkpoints: int = DEFAULT_CHECKPOINTS) -> int:
+    """Env steps between checkpoints: a whole number of rollouts (at least one), so that
+    a run of `timesteps` writes at most `checkpoints` of them."""
+    share = -(-int(timesteps) // max(1, int(checkpoints)))  # ceil
+    return rollout * max(1, -(-share // rollout))
+
+
+def _command() -> str:
+    return " ".join(shlex.quote(a) for a in sys.argv)
+
+
+def _now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
 
 
 # ---------------------------------------------------------------------------
@@ -175,7 +314,8 @@ def _tmp_in(dirpath: Path, suffix: str) -> str:
 
 def save_atomic(model: Any, vecnorm: Any | None, path: str | os.PathLike,
                 meta: Mapping[str, Any]) -> Path:
-    """model (.zip), its VecNormalize stats and its meta JSON, each via temp file + os.replace."""
+    """model (.zip), its VecNormalize stats and its meta JSON: all three written to temp
+    files first, then moved into place with os.replace (the model last)."""
     path = Path(path)
     if path.suffix != ".zip":
         path = path.with_name(path.name + ".zip")
@@ -183,13 +323,15 @@ def save_atomic(model: Any, vecnorm: Any | None, path: str | os.PathLike,
     tmp = _tmp_in(path.parent, ".zip")
     try:
         model.save(tmp)
+        tmp_s = None
         if vecnorm is not None:
             tmp_s = _tmp_in(path.parent, ".pkl")
             with open(tmp_s, "wb") as fh:
                 pickle.dump(vecnorm, fh)
-            os.replace(tmp_s, stats_path(path))
         tmp_m = _tmp_in(path.parent, ".json")
         Path(tmp_m).write_text(json.dumps(dict(meta), indent=1, default=str))
+        if tmp_s is not None:
+            os.replace(tmp_s, stats_path(path))
         os.replace(tmp_m, meta_path(path))
         os.replace(tmp, path)
     finally:
@@ -198,8 +340,25 @@ def save_atomic(model: Any, vecnorm: Any | None, path: str | os.PathLike,
     return path
 
 
+def _restore_evaluations(cb: Any, out: Path, done: int) -> None:
+    """On a resume: the evaluations (up to `done` steps) and best mean reward so far."""
+    ev = out / "evaluations.npz"
+    if ev.is_file():
+        with np.load(ev) as d:
+            keep = [i for i, t in enumerate(d["timesteps"]) if int(t) <= done]
+            cb.evaluations_timesteps = [int(d["timesteps"][i]) for i in keep]
+            cb.evaluations_results = [[float(x) for x in d["results"][i]] for i in keep]
+            cb.evaluations_length = [[int(x) for x in d["ep_lengths"][i]] for i in keep]
+    best = _read_meta(out / "best_model.zip")
+    if best is not None and "best_mean_reward" in best:
+        cb.best_mean_reward = float(best["best_mean_reward"])
+
+
 def _callbacks(out: Path, vecnorm: Any, meta: dict[str, Any], eval_env: Any, n_eval: int,
-               eval_freq: int, checkpoint_freq: int, n_envs: int, verbose: int) -> list[Any]:
+               eval_freq: int, checkpoint_freq: int, n_envs: int, verbose: int,
+               resumed_at: int | None = None) -> list[Any]:
+    """Checkpoints every `checkpoint_freq` env steps (0: none) and, when `eval_freq` > 0,
+    evaluation keeping the best model; everything written atomically."""
     from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 
     class SaveBest(BaseCallback):
@@ -209,6 +368,15 @@ def _callbacks(out: Path, vecnorm: Any, meta: dict[str, Any], eval_env: Any, n_e
             save_atomic(self.model, vecnorm, out / "best_model.zip",
                         {**meta, "timesteps_done": int(self.model.num_timesteps),
                          "best_mean_reward": float(self.parent.best_mean_reward)})
+            return True
+
+    class PublishEvaluations(BaseCallback):
+        """After each evaluation: move EvalCallback's freshly written npz into place."""
+
+        def _on_step(self) -> bool:
+            partial = out / f"{_EVAL_PARTIAL}.npz"
+            if partial.is_file():
+                os.replace(partial, out / "evaluations.npz")
             return True
 
     class AtomicCheckpoint(CheckpointCallback):
@@ -221,59 +389,124 @@ def _callbacks(out: Path, vecnorm: Any, meta: dict[str, Any], eval_env: Any, n_e
                             {**meta, "timesteps_done": int(self.num_timesteps)})
             return True
 
-    cbs = [AtomicCheckpoint(save_freq=max(1, checkpoint_freq // n_envs),
-                            save_path=str(out / "checkpoints"), name_prefix="model")]
+    cbs: list[Any] = []
+    if checkpoint_freq > 0:
+        cbs.append(AtomicCheckpoint(save_freq=max(1, checkpoint_freq // n_envs),
+                                    save_path=str(out / "checkpoints"), name_prefix="model"))
     if eval_freq > 0:
-        cbs.append(EvalCallback(eval_env, callback_on_new_best=SaveBest(), n_eval_episodes=n_eval,
-                                eval_freq=max(1, eval_freq // n_envs), log_path=str(out),
-                                best_model_save_path=None, deterministic=True,
-                                verbose=verbose))
+        ev = EvalCallback(eval_env, callback_on_new_best=SaveBest(), n_eval_episodes=n_eval,
+                          eval_freq=max(1, eval_freq // n_envs), log_path=str(out),
+                          best_model_save_path=None, deterministic=True, verbose=verbose,
+                          callback_after_eval=PublishEvaluations())
+        ev.log_path = str(out / _EVAL_PARTIAL)  # np.savez is not atomic: write aside, then move
+        if resumed_at is not None:
+            _restore_evaluations(ev, out, resumed_at)
+        cbs.append(ev)
     return cbs
 
 
 # ---------------------------------------------------------------------------
 # the training run
 # ---------------------------------------------------------------------------
-def train(algo: str = "ppo", timesteps: int | None = None, scenario: Any = None, seed: int = 0,
-          n_envs: int | None = None, out: str | os.PathLike = "runs/ppo", *,
+def _save_interrupted(model: Any, vecnorm: Any, out: Path,
+                      meta: Mapping[str, Any]) -> TrainingInterrupted:
+    """Save the model of the steps done as interrupted_model.zip (a second Ctrl-C is
+    ignored meanwhile) and return the exception to raise."""
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        done = int(model.num_timesteps)
+        path = save_atomic(model, vecnorm, out / "interrupted_model.zip",
+                           {**meta, "timesteps_done": done, "interrupted": True})
+    finally:
+        if main and old is not None:
+            signal.signal(signal.SIGINT, old)
+    return TrainingInterrupted(path, done)
+
+
+def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any = None,
+          seed: int | None = 0, n_envs: int | None = None, out: str | os.PathLike = "runs/ppo", *,
           hyperparams: Mapping[str, Any] | None = None, eval_freq: int | None = None,
-          progress_bar: bool = True, verbose: int = 0, device: str = "cpu") -> Path:
-    """Train `algo` and return the path of the best model (or the final one if no
-    evaluation ran). `hyperparams` override the yaml's entries."""
+          progress_bar: bool = True, verbose: int = 0, device: str = "cpu",
+          overwrite: bool = False, resume: bool = False,
+          checkpoints: int | None = None) -> Path:
+    """Train `algo` into the run folder `out` and return the path of the best model (or the
+    final one if no evaluation ran). `hyperparams` override the yaml's entries.
+
+    `timesteps` is the run's total; on `resume` it defaults to the run's target, and
+    `algo`, `scenario`, `seed` and `n_envs` must match the run's (None: the run's).
+    `checkpoints`: how many at most (0: none; default `DEFAULT_CHECKPOINTS`, or the yaml's
+    checkpoint_freq). Raises `TrainingInterrupted` on Ctrl-C, after saving."""
+    if timesteps is not None and (isinstance(timesteps, bool)
+                                  or not isinstance(timesteps, (int, np.integer)) or timesteps < 1):
+        raise ValueError(f"timesteps must be a positive int, got {timesteps!r}")
+    if n_envs is not None and (isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer))
+                               or n_envs < 1):
+        raise ValueError(f"n_envs must be >= 1, got {n_envs!r}")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
+        raise TypeError(f"seed must be an int, got {seed!r}")
+    if checkpoints is not None and (isinstance(checkpoints, bool) or checkpoints < 0):
+        raise ValueError(f"checkpoints must be >= 0, got {checkpoints!r}")
+    if overwrite and resume:
+        raise ValueError("--overwrite and --resume exclude each other")
+    out = Path(out)
+    plan = None
+    if resume:  # the run's settings; given ones must match
+        plan = resume_plan(out, algo=algo and algo.lower(), scenario=scenario, seed=seed,
+                           n_envs=n_envs, timesteps=timesteps)
+        algo, scenario, seed, n_envs = plan["algo"], plan["scenario"], plan["seed"], plan["n_envs"]
+    algo = (algo or "ppo").lower()
+    seed = int(seed or 0)
+    hp = load_hyperparams(algo)
+    hp.update(dict(hyperparams or {}))
+    if plan is None:
+        prepare_run_folder(out, overwrite=overwrite)  # refuses a used folder, or clears it
+        state = None
+        done = 0
+        total = int(timesteps if timesteps is not None else float(hp.get("n_timesteps", 200_000)))
+        n_envs = int(n_envs or hp.get("n_envs", 8))
+        env_kwargs = dict(hp.get("env_kwargs") or {})
+        meta: dict[str, Any] = {
+            "run_id": uuid.uuid4().hex, "algo": algo, "env_id": ENV_ID, "env_kwargs": env_kwargs,
+            "scenario": scenario, "seed": seed, "n_envs": n_envs, "timesteps": total,
+            "command": _command(), "created": _now()}
+    else:
+        state = plan["path"], plan["meta"]
+        n_envs, done, total = int(n_envs), plan["done"], plan["total"]
+        env_kwargs = dict(plan["meta"].get("env_kwargs") or {})
+        meta = {k: v for k, v in plan["meta"].items()
+                if k not in ("timesteps_done", "best_mean_reward", "interrupted")}
+        meta["timesteps"] = total
+        meta["resumed"] = [*plan["meta"].get("resumed", []), {
+            "from": str(plan["path"].relative_to(out)), "timesteps_done": done,
+            "command": _command(), "at": _now()}]
+
     import torch
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
     from agents.loading import _algo_class
 
-    algo = algo.lower()
-    hp = load_hyperparams(algo)
-    hp.update(dict(hyperparams or {}))
-    if timesteps is None:
-        timesteps = int(float(hp.get("n_timesteps", 200_000)))
-    if isinstance(timesteps, bool) or not isinstance(timesteps, (int, np.integer)) or timesteps < 1:
-        raise ValueError(f"timesteps must be a positive int, got {timesteps!r}")
-    n_envs = int(n_envs or hp.get("n_envs", 8))
-    if n_envs < 1:
-        raise ValueError(f"n_envs must be >= 1, got {n_envs!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise TypeError(f"seed must be an int, got {seed!r}")
-    env_kwargs = dict(hp.get("env_kwargs") or {})
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(int(hp.get("torch_threads", 1)))
     if hp.get("numba_threads"):  # the batched kernel's threads (1: no barrier waits on a busy machine)
         import numba
 
         numba.set_num_threads(min(int(hp["numba_threads"]), numba.config.NUMBA_NUM_THREADS))
-    set_random_seed(int(seed))
+    set_random_seed(seed + done)  # a resumed run does not replay its first episodes
 
-    venv = make_vec(n_envs, scenario, int(seed), env_kwargs)
+    venv = make_vec(n_envs, scenario, seed + done, env_kwargs)
     norm = hp.get("normalize", True)
     norm_kw = dict(norm) if isinstance(norm, Mapping) else {"norm_obs": bool(norm),
                                                               "norm_reward": bool(norm)}
     gamma = float(hp.get("gamma", 0.99))
-    venv = VecNormalize(venv, gamma=gamma, **norm_kw)
+    if state is None:
+        venv = VecNormalize(venv, gamma=gamma, **norm_kw)
+    else:
+        with open(stats_path(state[0]), "rb") as fh:
+            stats = pickle.load(fh)
+        stats.set_venv(venv)
+        stats.training = True
+        venv = stats
 
     eval_env, n_eval = None, 0
     ef = int(eval_freq if eval_freq is not None else hp.get("eval_freq", 50_000))
@@ -281,30 +514,40 @@ def train(algo: str = "ppo", timesteps: int | None = None, scenario: Any = None,
         ev, n_eval = make_eval_vec(env_kwargs, scenario)
         eval_env = VecNormalize(ev, training=False, norm_reward=False, gamma=gamma,
                                 norm_obs=norm_kw.get("norm_obs", True))
-    kwargs = {k: v for k, v in hp.items() if k not in _NON_ALGO_KEYS}
-    if "train_freq" in kwargs and isinstance(kwargs["train_freq"], list):
-        kwargs["train_freq"] = tuple(kwargs["train_freq"])
-    if algo in ("td3", "sac") and "action_noise_std" in kwargs:
-        from stable_baselines3.common.noise import NormalActionNoise
+    if state is None:
+        kwargs = {k: v for k, v in hp.items() if k not in _NON_ALGO_KEYS}
+        if "train_freq" in kwargs and isinstance(kwargs["train_freq"], list):
+            kwargs["train_freq"] = tuple(kwargs["train_freq"])
+        if algo in ("td3", "sac") and "action_noise_std" in kwargs:
+            from stable_baselines3.common.noise import NormalActionNoise
 
-        std = float(kwargs.pop("action_noise_std"))
-        dim = venv.action_space.shape[0]
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), std * np.ones(dim))
-    model = _algo_class(algo)(hp.get("policy", "MlpPolicy"), venv, seed=int(seed),
-                              tensorboard_log=str(out / "tb"), verbose=verbose, device=device,
-                              **kwargs)
-    meta = {"algo": algo, "env_id": ENV_ID, "env_kwargs": env_kwargs, "scenario": scenario,
-            "seed": int(seed), "n_envs": n_envs, "timesteps": int(timesteps),
-            "command": " ".join(shlex.quote(a) for a in sys.argv),
-            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    cbs = _callbacks(out, venv, meta, eval_env, n_eval, ef,
-                     int(hp.get("checkpoint_freq", max(timesteps // 4, 1))), n_envs, verbose)
-    model.learn(total_timesteps=int(timesteps), callback=cbs, progress_bar=progress_bar,
-                tb_log_name=algo)
-    final = save_atomic(model, venv, out / "final_model.zip",
-                        {**meta, "timesteps_done": int(model.num_timesteps)})
-    venv.close()
-    if eval_env is not None:
-        eval_env.close()
+            std = float(kwargs.pop("action_noise_std"))
+            dim = venv.action_space.shape[0]
+            kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), std * np.ones(dim))
+        model = _algo_class(algo)(hp.get("policy", "MlpPolicy"), venv, seed=int(seed),
+                                  tensorboard_log=str(out / "tb"), verbose=verbose,
+                                  device=device, **kwargs)
+    else:  # the saved model carries its hyperparameters and step count
+        model = _algo_class(algo).load(str(state[0]), env=venv, device=device,
+                                       tensorboard_log=str(out / "tb"), verbose=verbose)
+    rollout = rollout_steps(model)
+    if checkpoints is None and hp.get("checkpoint_freq"):
+        period = checkpoint_period(int(hp["checkpoint_freq"]), rollout, 1)
+    else:
+        n_ckpt = DEFAULT_CHECKPOINTS if checkpoints is None else int(checkpoints)
+        period = checkpoint_period(total, rollout, n_ckpt) if n_ckpt > 0 else 0
+    cbs = _callbacks(out, venv, meta, eval_env, n_eval, ef, period, n_envs, verbose,
+                     resumed_at=None if state is None else done)
+    try:
+        model.learn(total_timesteps=total - done, callback=cbs, progress_bar=progress_bar,
+                    tb_log_name=algo, reset_num_timesteps=state is None)
+        final = save_atomic(model, venv, out / "final_model.zip",
+                            {**meta, "timesteps_done": int(model.num_timesteps)})
+    except KeyboardInterrupt:
+        raise _save_interrupted(model, venv, out, meta) from None
+    finally:
+        venv.close()
+        if eval_env is not None:
+            eval_env.close()
     best = out / "best_model.zip"
     return best if best.is_file() else final

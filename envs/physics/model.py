@@ -41,7 +41,7 @@ from .params import (
     P_b_z, P_c_c, P_c_cy, P_c_cz, P_c_oy, P_c_oz, P_c_phi1, P_c_phi2, P_c_x, P_c_xm, P_c_y, P_c_z,
     P_cos_a, P_g, P_inv_R, P_kA, P_kS, P_m_b, P_m_bz, P_m_c, P_m_loco, P_m_m, P_m_oy, P_m_oz,
     P_m_w, P_mu0, P_omega_eps, P_r, P_rate_M, P_share, P_sin_a, P_sin_s, P_t_low, P_t_raise,
-    P_tau_M, P_v_eps, P_v_fric, P_w_R, P_w_v, P_w_x,
+    P_tau_M, P_v_eps, P_v_fric, P_w_R, P_w_v, P_w_x, P_d_ab, P_d_c, P_k_re, P_m_cl,
 )
 
 # degrees of freedom
@@ -59,7 +59,8 @@ A_KG = 40  # 2 values: friction-torque slope on the gears
 A_MG = 42  # 2 values: braking torque on the gears
 A_KC = 44  # 1 value: resistance slope of the car string
 A_PNC = 45  # 1 value: power of all non-conservative and external forces
-NA = 46
+A_FC = 46  # 1 value: coupler force on the locomotive, compression positive
+NA = 47
 
 # wheel k = 2 (i - 1) + (n - 1): axle sign sigma_i (+1 head axle) and side sign sigma_n (+1 right)
 SIG_I = np.array([1.0, 1.0, -1.0, -1.0])
@@ -141,6 +142,10 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
     tth, tph = math.tan(q[ITH]), math.tan(q[IPH])
     sec2th, sec2ph = 1.0 + tth * tth, 1.0 + tph * tph
     sps, cps = math.sin(q[IPS]), math.cos(q[IPS])
+    # load transfer: lever arms below the centre of gravity (axle boxes and thrust rods at
+    # axle height, coupler) and the share k_re of the brake torques reacted by the body
+    d_ab, d_c, k_re = p[P_d_ab], p[P_d_c], p[P_k_re]
+    sph, cph = math.sin(q[IPH]), math.cos(q[IPH])
 
     # magnet device state
     for k in range(4):
@@ -161,8 +166,10 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
         Qz -= Fz
         Qph -= Fz * si * a_p * sec2ph
         Qth -= Fz * sn * b_p * sec2th
-        # wheel + rail vertical under a rigid contact; the track equation gives N_in
-        N_F = aux[A_Z + k] * p[P_N_F]
+        # wheel + rail vertical under a rigid contact; the track equation gives N_in.
+        # N_F is the vertical component of the section's inclined thrust, which carries the
+        # pole-shoe sliding friction: it follows that friction (0 at standstill)
+        N_F = aux[A_Z + k] * p[P_N_F] * sat(qd[IXM + k] / v_fric)[0]
         pnc += N_F * qd[IZW + k]
         track_z = p[P_c_oz] * q[IZW + k] + p[P_b_oz] * qd[IZW + k]
         pnc -= p[P_b_oz] * qd[IZW + k] ** 2
@@ -171,13 +178,15 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
         N = p[P_m_oz] * zdd + track_z
         aux[A_N + k] = N
 
-        # axle box longitudinal (c_x, beta_x), with the body's yaw
-        dx = q[IX] - sn * b_p * sps - q[IXW + k]
-        dxd = qd[IX] - sn * b_p * cps * qd[IPS] - qd[IXW + k]
+        # axle box longitudinal (c_x, beta_x), with the body's yaw, attached d_ab below the
+        # body's centre of gravity (d_ab = 0: no load transfer, the paper's model)
+        dx = q[IX] - sn * b_p * sps - d_ab * sph - q[IXW + k]
+        dxd = qd[IX] - sn * b_p * cps * qd[IPS] - d_ab * cph * qd[IPH] - qd[IXW + k]
         Fx = p[P_c_x] * dx + p[P_b_x] * dxd
         pnc -= p[P_b_x] * dxd * dxd
         Qx -= Fx
         Qps += Fx * sn * b_p * cps
+        Qph += Fx * d_ab * cph
         # axle box lateral (c_y, beta_y) onto the rail lateral y_oin
         dy = q[IY] + si * a_p * sps - q[IYO + k]
         dyd = qd[IY] + si * a_p * cps * qd[IPS] - qd[IYO + k]
@@ -223,6 +232,8 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
         sg, dsg = sat(om / omega_eps)
         Ms = Mfr0 * sg
         aux[A_MS + k] = (1.0 - share) * Mi * sg
+        Qph += k_re * aux[A_MS + k]  # the shoe brake's reaction on the frame
+        pnc += k_re * aux[A_MS + k] * qd[IPH]
         aux[A_KMW + k] = Mfr0 * dsg / omega_eps
         pnc -= Ms * om
         acc[IPW + k] = (r * F - Ms - tors) / I_w
@@ -243,15 +254,19 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
         aux[A_MG + i] = Mg
         aux[A_KG + i] = Mg0 * dsg / omega_eps
         pnc -= Mg * om
+        # the frame-mounted motor's stator takes the reaction: nose down while braking
+        Qph += k_re * Mg
+        pnc += k_re * Mg * qd[IPH]
         acc[IPG + i] = (tors - Mg) / p[P_I_g]
 
     # ---- magnet sections: thrust spring to the body, pole friction Z F_m -------------
     for k in range(4):
-        dm = q[IX] - q[IXM + k]
-        dmd = qd[IX] - qd[IXM + k]
+        dm = q[IX] - d_ab * sph - q[IXM + k]
+        dmd = qd[IX] - d_ab * cph * qd[IPH] - qd[IXM + k]
         Fm_t = p[P_c_xm] * dm + p[P_b_xm] * dmd
         pnc -= p[P_b_xm] * dmd * dmd
         Qx -= Fm_t
+        Qph += Fm_t * d_ab * cph
         vm = qd[IXM + k]
         F0 = aux[A_Z + k] * p[P_F_m]
         sg, dsg = sat(vm / v_fric)
@@ -261,9 +276,22 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
         acc[IXM + k] = (m_m * g * sin_a + Fm_t - Ffr) / m_m
 
     # ---- car string ---------------------------------------------------------------
-    Fc = p[P_c_c] * (q[IXC] - q[IX]) + p[P_b_c] * (qd[IXC] - qd[IX])  # compression > 0
-    pnc -= p[P_b_c] * (qd[IXC] - qd[IX]) ** 2
+    # coupler d_c below the centre of gravity; compression > 0
+    dcx = q[IXC] - (q[IX] - d_c * sph)
+    dcv = qd[IXC] - (qd[IX] - d_c * cph * qd[IPH])
+    Fc = p[P_c_c] * dcx + p[P_b_c] * dcv
+    aux[A_FC] = Fc
+    pnc -= p[P_b_c] * dcv ** 2
     Qx += Fc
+    Qph -= Fc * d_c * cph
+    # a car string lighter than CAR_MERGE_KG rides on the body (m_cl): its gravity and
+    # running resistance act there (params.pack)
+    m_cl = p[P_m_cl]
+    Qx += m_cl * g * sin_a
+    Wl0 = m_cl * (p[P_w_v] + p[P_w_R])
+    Wl = Wl0 * sat(v / v_fric)[0]
+    Qx -= Wl
+    pnc -= Wl * v
     vc = qd[IXC]
     Wc0 = m_c * (p[P_w_v] + p[P_w_R])
     sg, dsg = sat(vc / v_fric)
@@ -282,7 +310,7 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
     acc[IYC] = Fcy / m_c if m_c > 0.0 else 0.0
 
     # ---- body ------------------------------------------------------------------------
-    acc[IX] = Qx / (m_b + p[P_I_z] * inv_R * inv_R)
+    acc[IX] = Qx / (m_b + m_cl + p[P_I_z] * inv_R * inv_R)
     acc[IZ] = Qz / m_bz
     acc[IY] = Qy / m_bz
     acc[ITH] = Qth / p[P_I_x]
@@ -311,10 +339,12 @@ def mechanical_energy(s: np.ndarray, p: np.ndarray) -> float:
     g, sin_a, cos_a = p[P_g], p[P_sin_a], p[P_cos_a]
     m_w, m_b, m_bz, m_m, m_c = p[P_m_w], p[P_m_b], p[P_m_bz], p[P_m_m], p[P_m_c]
     a_p, b_p, inv_R = p[P_a_p], p[P_b_p], p[P_inv_R]
-    ke = 0.5 * (m_b + p[P_I_z] * inv_R * inv_R) * qd[IX] ** 2
+    m_cl, d_ab, d_c = p[P_m_cl], p[P_d_ab], p[P_d_c]
+    sph = math.sin(q[IPH])
+    ke = 0.5 * (m_b + m_cl + p[P_I_z] * inv_R * inv_R) * qd[IX] ** 2
     ke += 0.5 * m_bz * (qd[IZ] ** 2 + qd[IY] ** 2)
     ke += 0.5 * (p[P_I_x] * qd[ITH] ** 2 + p[P_I_y] * qd[IPH] ** 2 + p[P_I_z] * qd[IPS] ** 2)
-    pe = -g * sin_a * (m_b * q[IX] + m_c * q[IXC]) - g * cos_a * m_bz * q[IZ]
+    pe = -g * sin_a * ((m_b + m_cl) * q[IX] + m_c * q[IXC]) - g * cos_a * m_bz * q[IZ]
     tth, tph = math.tan(q[ITH]), math.tan(q[IPH])
     sps = math.sin(q[IPS])
     for k in range(4):
@@ -327,17 +357,17 @@ def mechanical_energy(s: np.ndarray, p: np.ndarray) -> float:
         ke += 0.5 * m_m * qd[IXM + k] ** 2
         pe -= g * sin_a * (m_w * q[IXW + k] + m_m * q[IXM + k]) + g * cos_a * m_w * q[IZW + k]
         dz = q[IZ] + si * a_p * tph + sn * b_p * tth - q[IZW + k]
-        dx = q[IX] - sn * b_p * sps - q[IXW + k]
+        dx = q[IX] - sn * b_p * sps - d_ab * sph - q[IXW + k]
         dy = q[IY] + si * a_p * sps - q[IYO + k]
         pe += 0.5 * (p[P_c_z] * dz * dz + p[P_c_x] * dx * dx + p[P_c_y] * dy * dy)
         pe += 0.5 * c_phi * (q[IPW + k] - q[IPG + i]) ** 2
         pe += 0.5 * (p[P_c_oz] * q[IZW + k] ** 2 + p[P_c_oy] * q[IYO + k] ** 2)
-        pe += 0.5 * p[P_c_xm] * (q[IX] - q[IXM + k]) ** 2
+        pe += 0.5 * p[P_c_xm] * (q[IX] - d_ab * sph - q[IXM + k]) ** 2
     for i in range(2):
         ke += 0.5 * p[P_I_g] * qd[IPG + i] ** 2
     ke += 0.5 * (m_c + p[P_I_zv] * inv_R * inv_R) * qd[IXC] ** 2
     ke += 0.5 * m_c * (qd[IZC] ** 2 + qd[IYC] ** 2)
-    pe += 0.5 * p[P_c_c] * (q[IXC] - q[IX]) ** 2
+    pe += 0.5 * p[P_c_c] * (q[IXC] - (q[IX] - d_c * sph)) ** 2
     pe += 0.5 * p[P_c_cz] * (q[IZ] - q[IZC]) ** 2 + 0.5 * p[P_c_cy] * (q[IY] - q[IYC]) ** 2
     return ke + pe
 
@@ -387,12 +417,14 @@ def rhs(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray) -> np.n
 
 
 @nb.njit(cache=True, error_model="numpy")
-def peak_creep_force(p: np.ndarray, Q: float, v: float, slip_cap: float = 1.0) -> tuple[float, float]:
+def peak_creep_force(p: np.ndarray, Q: float, v: float, slip_cap: float = 1.0,
+                     iters: int = 80) -> tuple[float, float]:
     """The adhesion limit of one wheel: the largest creep force (N) at load Q and speed v over
     relative slips up to `slip_cap`, and the slip velocity (m/s) where it occurs.
 
     Golden-section search on u in (0, slip_cap V], V = sqrt(v^2 + v_eps^2): at a fixed speed
-    Polach's force rises with the slip to one peak and then falls, so the search is exact.
+    Polach's force rises with the slip to one peak and then falls, so the search is exact
+    (`iters` golden steps shrink the bracket by 0.618 each).
     """
     if Q <= 0.0:
         return 0.0, 0.0
@@ -403,7 +435,7 @@ def peak_creep_force(p: np.ndarray, Q: float, v: float, slip_cap: float = 1.0) -
     b = lo + gr * (hi - lo)
     fa = polach(Q, a, V, p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13])[0]
     fb = polach(Q, b, V, p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13])[0]
-    for _ in range(80):
+    for _ in range(iters):
         if fa > fb:
             hi, b, fb = b, a, fa
             a = hi - gr * (hi - lo)

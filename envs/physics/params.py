@@ -41,6 +41,12 @@ class Locomotive:
     axlebox_lat_stiffness_n_m: float = 2.0e6  #: c_y per axle box, N/m
     axlebox_lat_damping_ns_m: float = 2.0e4  #: beta_y per axle box, N s/m
     rolling_resistance: float = 0.007  #: W_x / N_in, rolling + bearing friction, N/N
+    cg_height_m: float = 0.60  #: h_g, body centre of gravity above the rail, m (assumption)
+    coupler_height_m: float = 0.30  #: h_c, coupler (drawbar) above the rail, m (assumption)
+    #: longitudinal load transfer: the body pitches under the braking forces (axle boxes
+    #: at axle height), the cars' push at coupler height and the brake torque reactions.
+    #: False: the paper's model, system (1), where the wheel loads stay equal
+    load_transfer: bool = True
 
     @property
     def mass_kg(self) -> float:
@@ -50,26 +56,41 @@ class Locomotive:
 
 @dataclass(frozen=True)
 class MagnetDevice:
-    """Magnetic rail device that increases the axle load (paper, Fig. 1)."""
+    """Magnetic rail device that increases the axle load (paper, Fig. 1).
 
-    attraction_n: float = 20000.0  #: F_pr, attraction of one section to the rail, N
+    The paper gives the extra wheel load N_F = 4000 N, not the thrust angle or the attraction.
+    The thrust rods, inclined at gamma to the rail, carry the pole shoes' sliding friction
+    F_m; their vertical component N_F = F_m tan(gamma) presses the axle down. So with N_F
+    fixed the friction per section is F_m = N_F / tan(gamma), and the attraction
+    F_pr = F_m / f_m. gamma = 45 deg is an assumption (docs/mass.md: its sensitivity).
+    """
+
+    extra_wheel_load_n: float = 4000.0  #: N_F per wheel with the section on the rail, N (paper)
+    thrust_angle_deg: float = 45.0  #: gamma, inclination of the thrust to the rail, deg, (0, 90)
     pole_friction: float = 0.20  #: f_m, sliding friction of the pole shoes on the rail
-    thrust_angle_deg: float = 45.0  #: gamma, inclination of the thrust to the rail
     section_mass_kg: float = 150.0  #: m_m, kg
     thrust_stiffness_n_m: float = 1.0e7  #: c_xm, N/m
     thrust_damping_ns_m: float = 2.0e4  #: beta_xm, N s/m
     lowering_time_s: float = 0.8  #: hydraulic drive: raised -> on the rail, s
     raising_time_s: float = 0.5  #: hydraulic drive: on the rail -> raised, s
+    #: share of the pole-shoe friction that brakes the train: 1 = the model, system (1);
+    #: 0 = the "load-only" device of the paper's methodology (only the extra wheel load N_F)
+    pole_shoe_braking: float = 1.0
+
+    @property
+    def sliding_friction_n(self) -> float:
+        """F_m = N_F / tan(gamma), the sliding friction of one engaged section, N."""
+        return self.extra_wheel_load_n / math.tan(math.radians(self.thrust_angle_deg))
 
     @property
     def friction_force_n(self) -> float:
-        """F_m = F_pr f_m, the sliding friction of one engaged section, N."""
-        return self.attraction_n * self.pole_friction
+        """The braking friction of one engaged section: F_m times `pole_shoe_braking`, N."""
+        return self.sliding_friction_n * self.pole_shoe_braking
 
     @property
-    def extra_wheel_load_n(self) -> float:
-        """N_F = f_m F_pr tan(gamma), the vertical thrust component on the axle, N."""
-        return self.friction_force_n * math.tan(math.radians(self.thrust_angle_deg))
+    def attraction_n(self) -> float:
+        """F_pr = F_m / f_m, the magnetic attraction of one section that these imply, N."""
+        return self.sliding_friction_n / self.pole_friction
 
 
 @dataclass(frozen=True)
@@ -93,7 +114,7 @@ class Track:
 class CarString:
     """String of loaded mine cars, one body of total mass m_c (paper's assumption)."""
 
-    mass_kg: float = 58000.0  #: m_c = n_v m_v, trailing mass, kg (paper: 58 t)
+    mass_kg: float = 58000.0  #: m_c = n_v m_v, trailing mass, kg (paper: 58 t); 0 = no cars
     car_mass_kg: float = 5600.0  #: m_v, one loaded VG3.3 car, kg
     car_length_m: float = 3.0  #: over buffers, for the yaw inertia on curves, m
     running_resistance: float = 0.07  #: w_v, N/kg
@@ -188,21 +209,90 @@ class TrainParams:
 # ---------------------------------------------------------------------------
 # Flat array layout for the compiled kernels
 # ---------------------------------------------------------------------------
-_NAMES = [
-    "g", "sin_a", "cos_a", "sin_s", "inv_R", "w_R", "r",
-    "m_w", "m_b", "m_bz", "a_p", "b_p", "I_x", "I_y", "I_z",
-    "I_w1", "I_w2", "I_g", "c_phi1", "c_phi2", "b_phi1", "b_phi2",
-    "c_z", "b_z", "c_x", "b_x", "c_y", "b_y", "w_x",
-    "F_m", "N_F", "m_m", "c_xm", "b_xm", "t_low", "t_raise",
-    "c_oz", "b_oz", "m_oz", "c_oy", "b_oy", "m_oy",
-    "m_c", "I_zv", "w_v", "c_c", "b_c", "c_cz", "b_cz", "c_cy", "b_cy",
-    "mu0", "A", "B", "kA", "kS", "C_N13",
-    "tau_M", "rate_M", "M_max", "share", "omega_eps",
-    "v_eps", "v_fric", "v_stop", "m_loco",
-]
+# Slot of each packed parameter; private to envs.physics (everyone else reads named
+# measurements, envs.physics.measure). pack() below fills them in this order.
+P_g = 0
+P_sin_a = 1
+P_cos_a = 2
+P_sin_s = 3
+P_inv_R = 4
+P_w_R = 5
+P_r = 6
+P_m_w = 7
+P_m_b = 8
+P_m_bz = 9
+P_a_p = 10
+P_b_p = 11
+P_I_x = 12
+P_I_y = 13
+P_I_z = 14
+P_I_w1 = 15
+P_I_w2 = 16
+P_I_g = 17
+P_c_phi1 = 18
+P_c_phi2 = 19
+P_b_phi1 = 20
+P_b_phi2 = 21
+P_c_z = 22
+P_b_z = 23
+P_c_x = 24
+P_b_x = 25
+P_c_y = 26
+P_b_y = 27
+P_w_x = 28
+P_F_m = 29
+P_N_F = 30
+P_m_m = 31
+P_c_xm = 32
+P_b_xm = 33
+P_t_low = 34
+P_t_raise = 35
+P_c_oz = 36
+P_b_oz = 37
+P_m_oz = 38
+P_c_oy = 39
+P_b_oy = 40
+P_m_oy = 41
+P_m_c = 42
+P_I_zv = 43
+P_w_v = 44
+P_c_c = 45
+P_b_c = 46
+P_c_cz = 47
+P_b_cz = 48
+P_c_cy = 49
+P_b_cy = 50
+P_mu0 = 51
+P_A = 52
+P_B = 53
+P_kA = 54
+P_kS = 55
+P_C_N13 = 56
+P_tau_M = 57
+P_rate_M = 58
+P_M_max = 59
+P_share = 60
+P_omega_eps = 61
+P_v_eps = 62
+P_v_fric = 63
+P_v_stop = 64
+P_m_loco = 65
+P_d_ab = 66
+P_d_c = 67
+P_k_re = 68
+P_m_cl = 69
+NP = 70
+_NAMES = (
+    "g", "sin_a", "cos_a", "sin_s", "inv_R", "w_R", "r", "m_w", "m_b", "m_bz", "a_p", "b_p",
+    "I_x", "I_y", "I_z", "I_w1", "I_w2", "I_g", "c_phi1", "c_phi2", "b_phi1", "b_phi2", "c_z",
+    "b_z", "c_x", "b_x", "c_y", "b_y", "w_x", "F_m", "N_F", "m_m", "c_xm", "b_xm", "t_low",
+    "t_raise", "c_oz", "b_oz", "m_oz", "c_oy", "b_oy", "m_oy", "m_c", "I_zv", "w_v", "c_c",
+    "b_c", "c_cz", "b_cz", "c_cy", "b_cy", "mu0", "A", "B", "kA", "kS", "C_N13", "tau_M",
+    "rate_M", "M_max", "share", "omega_eps", "v_eps", "v_fric", "v_stop", "m_loco",
+    "d_ab", "d_c", "k_re", "m_cl",
+)
 P = {name: i for i, name in enumerate(_NAMES)}
-NP = len(_NAMES)
-globals().update({f"P_{name}": i for name, i in P.items()})
+assert all(globals()[f"P_{n}"] == i for n, i in P.items()) and len(P) == NP
 
 
 def curve_resistance(track: Track) -> float:
@@ -229,6 +319,11 @@ def pack(p: TrainParams) -> np.ndarray:
     validate(p)
     lo, mg, tr, ca, ad, ac, nu = p.loco, p.magnet, p.track, p.cars, p.adhesion, p.actuators, p.numerics
     ip, isl = tr.slope_permille * 1e-3, tr.cant_permille * 1e-3
+    # a car string lighter than CAR_MERGE_KG rides on the locomotive body (m_cl)
+    merged = ca.mass_kg < CAR_MERGE_KG
+    m_c, m_cl = (0.0, ca.mass_kg) if merged else (ca.mass_kg, 0.0)
+    cpl = 0.0 if merged else 1.0  # the couplers of a merged string carry nothing
+    tf = 1.0 if lo.load_transfer else 0.0
     m_loco = lo.mass_kg
     m_b = m_loco - 4.0 * lo.unsprung_mass_kg - 4.0 * mg.section_mass_kg
     inv_R = 0.0 if math.isinf(tr.curve_radius_m) else 1.0 / tr.curve_radius_m
@@ -249,14 +344,16 @@ def pack(p: TrainParams) -> np.ndarray:
         t_low=mg.lowering_time_s, t_raise=mg.raising_time_s,
         c_oz=tr.vert_stiffness_n_m, b_oz=tr.vert_damping_ns_m, m_oz=tr.vert_mass_kg,
         c_oy=tr.lat_stiffness_n_m, b_oy=tr.lat_damping_ns_m, m_oy=tr.lat_mass_kg,
-        m_c=ca.mass_kg, I_zv=ca.mass_kg * ca.car_length_m**2 / 12.0, w_v=ca.running_resistance,
-        c_c=ca.coupler_stiffness_n_m, b_c=ca.coupler_damping_ns_m,
-        c_cz=ca.coupler_vert_stiffness_n_m, b_cz=ca.coupler_vert_damping_ns_m,
-        c_cy=ca.coupler_lat_stiffness_n_m, b_cy=ca.coupler_lat_damping_ns_m,
+        m_c=m_c, I_zv=m_c * ca.car_length_m**2 / 12.0, w_v=ca.running_resistance,
+        c_c=cpl * ca.coupler_stiffness_n_m, b_c=cpl * ca.coupler_damping_ns_m,
+        c_cz=cpl * ca.coupler_vert_stiffness_n_m, b_cz=cpl * ca.coupler_vert_damping_ns_m,
+        c_cy=cpl * ca.coupler_lat_stiffness_n_m, b_cy=cpl * ca.coupler_lat_damping_ns_m,
         mu0=ad.mu0, A=ad.A, B=ad.B, kA=ad.kA, kS=ad.kS, C_N13=creep_coefficient(ad, lo.wheel_radius_m),
         tau_M=ac.torque_lag_s, rate_M=ac.torque_rate_nm_s, M_max=ac.max_torque_nm,
         share=ac.motor_share, omega_eps=ac.omega_eps_rad_s,
         v_eps=nu.v_eps_m_s, v_fric=nu.v_fric_m_s, v_stop=nu.v_stop_m_s, m_loco=m_loco,
+        d_ab=tf * (lo.cg_height_m - lo.wheel_radius_m), d_c=tf * (lo.cg_height_m - lo.coupler_height_m),
+        k_re=tf, m_cl=m_cl,
     )
     arr = np.empty(NP)
     for name, i in P.items():
@@ -267,6 +364,9 @@ def pack(p: TrainParams) -> np.ndarray:
 # ---------------------------------------------------------------------------
 # Validation: every field is finite and in a documented range
 # ---------------------------------------------------------------------------
+#: a car string lighter than this rides on the locomotive body instead of on its couplers:
+#: below it the coupler mode is too fast for the 2 ms step (docs/model.md), kg
+CAR_MERGE_KG = 200.0
 SLOPE_RANGE_PERMILLE = (0.0, 50.0)  # SOU 10.1.001.85790.007: tracks of 5..50 per mille (and level)
 
 
@@ -297,8 +397,9 @@ def validate(p: TrainParams) -> None:
         "track.slope_permille": (SLOPE_RANGE_PERMILLE[0], SLOPE_RANGE_PERMILLE[1], False),
         "track.cant_permille": (-100.0, 100.0, False),
         "actuators.motor_share": (0.0, 1.0, False),
-        "magnet.thrust_angle_deg": (0.0, 80.0, False),
+        "magnet.thrust_angle_deg": (0.0, 90.0, True),
         "magnet.pole_friction": (0.0, 1.0, False),
+        "magnet.pole_shoe_braking": (0.0, 1.0, False),
         "adhesion.A": (0.0, 1.0, False),
         "adhesion.poisson": (0.0, 0.5, True),
         "cars.mass_kg": (0.0, 500000.0, False),
@@ -310,6 +411,12 @@ def validate(p: TrainParams) -> None:
         for f in fields(sub):
             value = getattr(sub, f.name)
             key = f"{group.name}.{f.name}"
+            if isinstance(f.default, bool):  # a switch
+                if not isinstance(value, (bool, np.bool_)):
+                    raise TypeError(f"{key} must be a bool, got {value!r}")
+                continue
+            if key == "magnet.thrust_angle_deg" and isinstance(value, (int, float)) and value >= 90.0:
+                raise ValueError(f"{key} must be < 90 (the thrust must be inclined), got {value!r}")
             values = value if isinstance(value, tuple) else (value,)
             for item in values:
                 if key in ranges:
@@ -317,6 +424,9 @@ def validate(p: TrainParams) -> None:
                     _check(group.name, f.name, item, lo, hi, strict_lo=strict)
                 elif key == "track.curve_radius_m":
                     _check(group.name, f.name, item, lo=p.track.curve_b_m + 1.0, allow_inf=True)
+                elif key == "loco.coupler_height_m":
+                    _check(group.name, f.name, item, lo=0.0, hi=p.loco.cg_height_m + 1.0,
+                           strict_lo=False)
                 elif key == "adhesion.B":
                     _check(group.name, f.name, item, lo=0.0, strict_lo=False)
                 else:

@@ -1,0 +1,203 @@
+"""`EnvConfig`: every setting of MineTrainBraking-v0 in one frozen, validated dataclass.
+
+The single env, the batched env and the SB3 adapter take the same keyword arguments and
+build one `EnvConfig` from them; each field is checked once, here, with an error naming it.
+Also here: the reward weights and the randomized training distribution.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any, Mapping
+
+import numpy as np
+
+from .observation import obs_names
+from .physics.params import TrainParams, check_number
+from .rules import MAX_TORQUE_NM
+from .scenarios import DEFAULT_CONFIG, Scenario, reject_controller_fields, validate_config
+
+#: reward weights (all >= 0); the components are these times the quantities in docs/env.md
+DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
+    "stop_bonus": 100.0,  # once, on stopping within 40 m with no wheel ever locked (success)
+    "stop_margin": 20.0,  # once, times (40 - stop distance) / 40, on success
+    "overshoot": 5.0,  # per metre travelled beyond 40 m
+    "failure": 100.0,  # once, on a runaway or running past 40 m + margin (plus the
+    #                    overshoot weight times the metres left to 40 m + margin)
+    "lock": 20.0,  # per second while any wheel is locked (slip > 0.5)
+    "magnet": 0.1,  # per metre of pole shoe sliding on the rail (all 4 sections)
+    "torque_rate": 0.5,  # per full-range change of the torque command (mean over axles)
+    "time": 0.0,  # per second of braking
+}
+REWARD_KEYS: tuple[str, ...] = tuple(DEFAULT_REWARD_WEIGHTS)
+
+#: randomized training distribution (scenario=None): uniform ranges and uniform choices
+DEFAULT_RANDOMIZATION: dict[str, Any] = {
+    "slope_permille": (0.0, 50.0),
+    "mass_t": (20.0, 250.0),
+    "rail": ["dry", "wet", "dirty", "sanded"],
+    "speed_m_s": (1.5, 4.5),
+    # the device is fitted in 3 of 4 episodes: the policy also learns to brake without it
+    "device_available": [True, True, True, False],
+}
+
+
+def _positive(name: str, value: Any, hi: float = math.inf, allow_zero: bool = False) -> float:
+    return check_number(name, value, 0.0, hi, strict_lo=not allow_zero)
+
+
+def validate_reward_weights(weights: Mapping[str, Any] | None) -> dict[str, float]:
+    """DEFAULT_REWARD_WEIGHTS updated with `weights` (each finite and >= 0)."""
+    out = dict(DEFAULT_REWARD_WEIGHTS)
+    if weights is None:
+        return out
+    if not isinstance(weights, Mapping):
+        raise TypeError(f"reward_weights must be a dict, got {weights!r}")
+    for key, value in weights.items():
+        if key not in out:
+            raise ValueError(f"unknown reward weight {key!r}; known: {list(REWARD_KEYS)}")
+        out[key] = _positive(f"reward_weights[{key!r}]", value, allow_zero=True)
+    return out
+
+
+def validate_randomization(spec: Mapping[str, Any]) -> dict[str, Any]:
+    """Check a randomization spec: field -> (lo, hi) uniform range, or a list to choose from."""
+    if not isinstance(spec, Mapping):
+        raise TypeError(f"randomize must be a dict, got {spec!r}")
+    out: dict[str, Any] = {}
+    for key, value in spec.items():
+        if key not in DEFAULT_CONFIG:
+            reject_controller_fields({key: value}, "randomize field")
+            raise ValueError(f"unknown randomize field {key!r}; known: {sorted(DEFAULT_CONFIG)}")
+        if isinstance(value, tuple):
+            if len(value) != 2:
+                raise ValueError(f"randomize[{key!r}] range must be (lo, hi), got {value!r}")
+            lo, hi = (validate_config({key: v})[key] for v in value)
+            if not (isinstance(lo, float) and isinstance(hi, float)) or not lo <= hi \
+                    or math.isinf(hi):
+                raise ValueError(f"randomize[{key!r}] must be a finite (lo, hi) with lo <= hi, "
+                                 f"got {value!r}")
+            out[key] = (lo, hi)
+        elif isinstance(value, list):
+            if not value:
+                raise ValueError(f"randomize[{key!r}] choice list is empty")
+            for v in value:
+                validate_config({key: v})
+            out[key] = list(value)
+        else:
+            raise TypeError(f"randomize[{key!r}] must be a (lo, hi) tuple or a list of choices, "
+                            f"got {value!r}")
+    return out
+
+
+def sample_config(rng: np.random.Generator, spec: Mapping[str, Any]) -> dict[str, Any]:
+    """Draw one scenario config from a validated randomization spec, in the spec's order."""
+    out: dict[str, Any] = {}
+    for key, value in spec.items():
+        if isinstance(value, tuple):
+            out[key] = float(rng.uniform(value[0], value[1]))
+        else:
+            out[key] = value[int(rng.integers(len(value)))]
+    return out
+
+
+def _flag(name: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be a bool, got {value!r}")
+    return bool(value)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The settings of one MineTrainBraking-v0 env (all validated in ``__post_init__``).
+
+    scenario: None (randomized over `randomize`, default DEFAULT_RANDOMIZATION), a name
+    such as "paper-stage2" / "slope-20", a config dict or a Scenario. dt: control step, s,
+    a multiple of the 2 ms physics step. action_type: "continuous" | "discrete". per_axle /
+    per_section: one torque per axle / one magnet command per section. torque_levels:
+    levels per discrete torque entry. observation: "full" (privileged) | "sensors".
+    sensor_noise: std in scaled units (default 0.02 for sensors, 0 for full).
+    reward_weights: partial dict over DEFAULT_REWARD_WEIGHTS. max_torque_nm: torque of
+    action +1, N m per wheel. randomize: field -> (lo, hi) or list. overshoot_margin_m /
+    runaway_margin_m_s: episode-end margins past 40 m and above the initial speed.
+    """
+
+    scenario: Any = None
+    dt: float = 0.1
+    action_type: str = "continuous"
+    per_axle: bool = False
+    per_section: bool = False
+    torque_levels: int = 11
+    observation: str = "full"
+    sensor_noise: float | None = None
+    reward_weights: Mapping[str, float] | None = None
+    max_torque_nm: float = MAX_TORQUE_NM
+    randomize: Mapping[str, Any] | None = None
+    overshoot_margin_m: float = 10.0
+    runaway_margin_m_s: float = 2.0
+    #: derived: the physics step, s, and physics steps per control step
+    h: float = field(init=False, repr=False)
+    n_sub: int = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        def put(name: str, value: Any) -> None:
+            object.__setattr__(self, name, value)
+
+        if self.scenario is not None and not isinstance(self.scenario, (str, Mapping, Scenario)):
+            raise TypeError(f"scenario must be None, a name, a dict or a Scenario, "
+                            f"got {self.scenario!r}")
+        default_spec = DEFAULT_RANDOMIZATION if self.scenario is None else {}
+        spec = default_spec if self.randomize is None else self.randomize
+        put("randomize", validate_randomization(spec))
+        h = TrainParams().numerics.dt_s
+        dt = _positive("dt", self.dt, hi=1.0)
+        n = int(round(dt / h))
+        if n < 1 or abs(n * h - dt) > 1e-9:
+            raise ValueError(f"dt must be a multiple of the physics step {h} s, got {self.dt!r}")
+        put("dt", n * h)
+        put("h", h)
+        put("n_sub", n)
+        if self.action_type not in ("continuous", "discrete"):
+            raise ValueError(f"action_type must be 'continuous' or 'discrete', "
+                             f"got {self.action_type!r}")
+        put("per_axle", _flag("per_axle", self.per_axle))
+        put("per_section", _flag("per_section", self.per_section))
+        lv = self.torque_levels
+        if isinstance(lv, bool) or not isinstance(lv, (int, np.integer)) or not 2 <= lv <= 1001:
+            raise ValueError(f"torque_levels must be an int in [2, 1001], got {lv!r}")
+        put("torque_levels", int(lv))
+        obs_names(self.observation)
+        noise = self.sensor_noise
+        if noise is None:
+            noise = 0.02 if self.observation == "sensors" else 0.0
+        put("sensor_noise", _positive("sensor_noise", noise, hi=10.0, allow_zero=True))
+        put("reward_weights", validate_reward_weights(self.reward_weights))
+        m_max = TrainParams().actuators.max_torque_nm
+        put("max_torque_nm", _positive("max_torque_nm", self.max_torque_nm, hi=m_max))
+        put("overshoot_margin_m", _positive("overshoot_margin_m", self.overshoot_margin_m,
+                                            hi=1000.0))
+        put("runaway_margin_m_s", _positive("runaway_margin_m_s", self.runaway_margin_m_s,
+                                            hi=100.0))
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> "EnvConfig":
+        """An EnvConfig from env keyword arguments, with a clear error for an unknown one."""
+        known = [f.name for f in fields(cls) if f.init]
+        bad = sorted(set(kwargs) - set(known))
+        if bad:
+            raise TypeError(f"unknown env argument(s) {bad}; known: {known}")
+        return cls(**kwargs)
+
+    @property
+    def discrete(self) -> bool:
+        return self.action_type == "discrete"
+
+    @property
+    def obs_names(self) -> tuple[str, ...]:
+        return obs_names(self.observation)
+
+    @property
+    def n_act(self) -> int:
+        """Action entries: 1 or 2 torques, then 1 or 4 magnet commands."""
+        return (2 if self.per_axle else 1) + (4 if self.per_section else 1)

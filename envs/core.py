@@ -1,0 +1,439 @@
+"""The one braking state machine of MineTrainBraking-v0, for N trains.
+
+`BrakingCore` holds N rows: the physics batch (:class:`envs.physics.batch.TrainBatch`),
+the episode rows, the observation, reward components and status. The single env is a
+core of one row; the batched env adds only autoreset. Data flows one way: scenario ->
+parameters -> batch -> measurements -> observation and reward (:func:`post_step`) ->
+info. The rules (40 m, lock-up, success) come from :mod:`envs.rules`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace as dc_replace
+from typing import Any, Mapping
+
+import numba as nb
+import numpy as np
+from gymnasium import spaces
+
+from . import observation as O
+from .config import REWARD_KEYS, EnvConfig, sample_config
+from .physics.batch import TrainBatch
+from .physics.estimates import estimate_stop_distance
+from .physics.measure import MI
+from .physics.params import TrainParams
+from .rules import BRAKING_PATH_LIMIT_M, is_locked, is_success
+from .scenarios import DEFAULT_CONFIG, Scenario, make_scenario, reject_controller_fields
+
+# constants array C of the compiled post-step
+(C_MARGIN, C_RUNAWAY, C_TSTEP, C_MAXTQ) = range(4)
+C_W = 4  # reward weights follow, in REWARD_KEYS order
+NC = C_W + len(REWARD_KEYS)
+# per-episode row array R
+(R_V0, R_TIME, R_X, R_V, R_LOCKED_EVER, R_MAXSLIP, R_DEVICE, R_SLOPE, R_MASS,
+ R_CMD1, R_CMD2, R_LOCKTIME) = range(12)
+NR = 12
+# status array
+(ST_TERM, ST_REASON, ST_LOCKED, ST_STOPPED, ST_REWARD, ST_SUCCESS) = range(6)
+NST = 6
+END_REASONS = ("", "stopped", "overshoot", "runaway")
+
+# measurements read by the post-step
+_X, _V, _SLIP, _LOAD, _FORCE = MI["x"], MI["v"], MI["slip_11"], MI["load_11"], MI["force_11"]
+_WSPEED, _TQ, _LOW, _ONR, _MU0 = (MI["wheel_speed_11"], MI["torque_1"], MI["lowering_11"],
+                                  MI["on_rail_11"], MI["mu0"])
+_PEAK, _WV = MI["peak_slip_11"], MI["wheel_v_11"]
+_SCALE, _LOW_B, _HIGH_B = O.SCALE_ARR, O.LOW_ARR, O.HIGH_ARR
+_NCH = len(O.CHANNELS)
+
+
+@nb.njit(cache=True)
+def post_step(meas, Mcmd, R, C, sel, noise_std, noise, t_taken, mask, reset, obs, comp, status):
+    """Observation, reward components and termination of the rows with `mask` set.
+
+    Reads only the named measurements `meas` of the batch. With `reset` it builds the
+    observation of freshly reset rows (no reward, no time). Writes obs, comp, status, R.
+    """
+    ch = np.empty(_NCH)
+    limit = BRAKING_PATH_LIMIT_M
+    for b in range(meas.shape[0]):
+        if not mask[b]:
+            continue
+        m = meas[b]
+        x = m[_X]
+        v = m[_V]
+        dt = t_taken[b]
+        for j in range(comp.shape[1]):
+            comp[b, j] = 0.0
+        locked = False
+        smax = -1e300
+        onrail = 0.0
+        for k in range(4):
+            sl = m[_SLIP + k]
+            if is_locked(sl, m[_PEAK + k], m[_WSPEED + k], m[_WV + k]):
+                locked = True
+            if sl > smax:
+                smax = sl
+            onrail += m[_ONR + k]
+        stopped = False
+        reason = 0
+        if reset:
+            decel = 0.0
+            R[b, R_TIME] = 0.0
+            R[b, R_LOCKED_EVER] = 1.0 if locked else 0.0
+            R[b, R_MAXSLIP] = smax
+            R[b, R_LOCKTIME] = 0.0
+        else:
+            decel = (R[b, R_V] - v) / dt if dt > 0.0 else 0.0
+            R[b, R_TIME] += dt
+            stopped = dt < C[C_TSTEP] - 1e-12
+            x0 = R[b, R_X]
+            if locked:
+                R[b, R_LOCKED_EVER] = 1.0
+            # reward components (weights C[C_W + j] in REWARD_KEYS order)
+            if is_success(stopped, x, R[b, R_LOCKED_EVER] > 0.0):
+                comp[b, 0] = C[C_W + 0]
+                comp[b, 1] = C[C_W + 1] * (limit - x) / limit
+            comp[b, 2] = -C[C_W + 2] * (max(x - limit, 0.0) - max(x0 - limit, 0.0))
+            if stopped:
+                reason = 1
+            elif x > limit + C[C_MARGIN]:
+                reason = 2
+            elif v > R[b, R_V0] + C[C_RUNAWAY]:
+                reason = 3
+            if reason >= 2:  # as if it ran on to the end at 40 m + margin
+                rest = max(limit + C[C_MARGIN] - max(x, limit), 0.0)
+                comp[b, 3] = -C[C_W + 3] - C[C_W + 2] * rest
+            if locked:
+                comp[b, 4] = -C[C_W + 4] * dt
+                R[b, R_LOCKTIME] += dt
+            comp[b, 5] = -C[C_W + 5] * onrail * 0.25 * max(x - x0, 0.0)
+            dq = 0.5 * (abs(Mcmd[b, 0] - R[b, R_CMD1]) + abs(Mcmd[b, 1] - R[b, R_CMD2]))
+            comp[b, 6] = -C[C_W + 6] * dq / C[C_MAXTQ]
+            comp[b, 7] = -C[C_W + 7] * dt
+            if smax > R[b, R_MAXSLIP]:
+                R[b, R_MAXSLIP] = smax
+        R[b, R_X] = x
+        R[b, R_V] = v
+        R[b, R_CMD1] = Mcmd[b, 0]
+        R[b, R_CMD2] = Mcmd[b, 1]
+        status[b, ST_TERM] = 1.0 if reason > 0 else 0.0
+        status[b, ST_REASON] = reason
+        status[b, ST_LOCKED] = 1.0 if locked else 0.0
+        status[b, ST_STOPPED] = 1.0 if stopped else 0.0
+        status[b, ST_SUCCESS] = 1.0 if is_success(stopped, x, R[b, R_LOCKED_EVER] > 0.0) else 0.0
+        total = 0.0
+        for j in range(comp.shape[1]):
+            total += comp[b, j]
+        status[b, ST_REWARD] = total
+        # every channel in envs.observation.CHANNELS order, physical units
+        ch[0] = v
+        ch[1] = x
+        ch[2] = limit - x
+        ch[3] = decel
+        ch[4] = R[b, R_SLOPE]
+        lam = 0.0
+        for k in range(4):
+            ch[5 + k] = m[_SLIP + k]
+            ch[9 + k] = m[_LOAD + k]
+            ch[13 + k] = m[_FORCE + k]
+            ch[25 + k] = m[_WSPEED + k]
+            lam += m[_LOW + k]
+        ch[17] = m[_TQ]
+        ch[18] = m[_TQ + 1]
+        ch[19] = 0.25 * lam
+        ch[20] = 0.25 * onrail
+        ch[21] = R[b, R_TIME]
+        ch[22] = R[b, R_DEVICE]
+        ch[23] = R[b, R_MASS]
+        ch[24] = m[_MU0]
+        for j in range(sel.shape[0]):
+            c = sel[j]
+            o = ch[c] / _SCALE[c] + noise_std[j] * noise[b, j]
+            obs[b, j] = min(max(o, _LOW_B[c]), _HIGH_B[c])
+
+
+@nb.njit(cache=True)
+def map_actions(A, discrete, levels, per_axle, per_section, max_torque, device, mask, Mcmd, mag):
+    """Actions (rows of A) -> per-axle torque commands and per-section magnet commands.
+
+    Rows without `mask` are skipped. Returns -1 if all is well, else the index of the
+    first bad row (NaN/inf, or a discrete entry that is not an integer in range).
+    """
+    nt = 2 if per_axle else 1
+    for b in range(A.shape[0]):
+        if not mask[b]:
+            continue
+        for j in range(A.shape[1]):
+            a = A[b, j]
+            if not math.isfinite(a):
+                return b
+            if discrete:
+                hi = (levels - 1) if j < nt else 1
+                if a != math.floor(a) or a < 0 or a > hi:
+                    return b
+        for i in range(2):
+            a = A[b, i if per_axle else 0]
+            if discrete:
+                Mcmd[b, i] = a / (levels - 1) * max_torque
+            else:
+                Mcmd[b, i] = (min(max(a, -1.0), 1.0) + 1.0) * 0.5 * max_torque
+        for k in range(4):
+            a = A[b, nt + (k if per_section else 0)]
+            on = (a > 0.5) if discrete else (a > 0.0)
+            mag[b, k] = 1.0 if (on and device[b]) else 0.0
+    return -1
+
+
+_RESET_OPTION_KEYS = frozenset(DEFAULT_CONFIG) | {"scenario"}
+
+
+class Episodes:
+    """Scenario -> parameters: draws each episode's scenario and builds its parameters."""
+
+    def __init__(self, cfg: EnvConfig) -> None:
+        self.cfg = cfg
+        self.base = make_scenario(cfg.scenario)
+        self.randomized = bool(cfg.randomize)
+        self.params_base = TrainParams()
+        self._cache: dict[Scenario, tuple[TrainParams, np.ndarray]] = {}
+
+    def draw(self, rng: np.random.Generator, options: Mapping[str, Any] | None
+             ) -> tuple[Scenario, TrainParams, np.ndarray]:
+        """The scenario of one episode (random fields first, then `options`), its parameters
+        and their packed form."""
+        options = {} if options is None else options
+        if not isinstance(options, Mapping):
+            raise TypeError(f"reset options must be a dict, got {options!r}")
+        overrides = {k: v for k, v in options.items() if k != "scenario"}
+        reject_controller_fields(overrides, "reset option")
+        bad = set(options) - _RESET_OPTION_KEYS
+        if bad:
+            raise ValueError(f"unknown reset option(s) {sorted(bad)}; known: "
+                             f"{sorted(_RESET_OPTION_KEYS)}")
+        if options.get("scenario") is not None:
+            base, cfg, randomized = make_scenario(options["scenario"]), {}, False
+        else:
+            base, cfg, randomized = self.base, sample_config(rng, self.cfg.randomize), \
+                self.randomized
+        cfg.update(overrides)
+        sc = make_scenario(base, **cfg) if cfg else base
+        name = "random" if randomized else ("custom" if overrides else base.name)
+        if name != sc.name:
+            sc = dc_replace(sc, name=name)
+        hit = self._cache.get(sc)
+        if hit is None:  # fixed scenarios repeat: build their parameters once
+            tp = sc.params(self.params_base)
+            hit = (tp, TrainBatch.pack(tp))
+            if len(self._cache) < 256:
+                self._cache[sc] = hit
+        return sc, hit[0], hit[1]
+
+    def feasible_estimate(self, sc: Scenario, packed: np.ndarray) -> bool | None:
+        """A point-mass estimate of feasibility (True / False; None when too close to call)."""
+        d = estimate_stop_distance(packed, sc.speed_m_s, self.cfg.max_torque_nm,
+                                   sc.device_available)
+        if d <= 0.95 * BRAKING_PATH_LIMIT_M:
+            return True
+        if d >= 1.05 * BRAKING_PATH_LIMIT_M:
+            return False
+        return None
+
+
+# info keys read from the row array R (floats) and the status array (bools)
+_INFO_R = (("distance_m", R_X), ("speed_m_s", R_V), ("time_s", R_TIME))
+_INFO_ST = (("stopped", ST_STOPPED), ("success", ST_SUCCESS))
+_INFO_R2 = (("lock_time_s", R_LOCKTIME), ("max_slip", R_MAXSLIP))
+
+
+def _scenario_info(sc: Scenario) -> dict[str, Any]:
+    return {"name": sc.name, **sc.config()}
+
+
+def _fresh(value: Any) -> Any:
+    """A copy of a scenario info value that shares no mutable object (the rail dict)."""
+    return dict(value) if isinstance(value, dict) else value
+
+
+class BrakingCore:
+    """N trains of MineTrainBraking-v0: buffers, resets, steps and infos, written once."""
+
+    def __init__(self, cfg: EnvConfig, n: int) -> None:
+        self.cfg = cfg
+        self.n = int(n)
+        self.episodes = Episodes(cfg)
+        self.batch = TrainBatch(self.n)
+        names = cfg.obs_names
+        self.sel = O.selection(names)
+        self.noise_std = O.noise_std(names, cfg.sensor_noise)
+        self.draw_noise = bool(np.any(self.noise_std > 0))
+        self.observation_space = O.observation_space(names)
+        nt, nm = (2 if cfg.per_axle else 1), (4 if cfg.per_section else 1)
+        if cfg.discrete:
+            self.action_space: spaces.Space = spaces.MultiDiscrete(
+                [cfg.torque_levels] * nt + [2] * nm)
+        else:
+            self.action_space = spaces.Box(-1.0, 1.0, (cfg.n_act,), np.float32)
+        C = np.zeros(NC)
+        C[C_MARGIN] = cfg.overshoot_margin_m
+        C[C_RUNAWAY] = cfg.runaway_margin_m_s
+        C[C_TSTEP] = cfg.n_sub * cfg.h
+        C[C_MAXTQ] = cfg.max_torque_nm
+        for j, key in enumerate(REWARD_KEYS):
+            C[C_W + j] = cfg.reward_weights[key]
+        self.C = C
+        B, n_obs = self.n, len(names)
+        self.R = np.zeros((B, NR))
+        self.obs = np.zeros((B, n_obs), np.float32)
+        self.comp = np.zeros((B, len(REWARD_KEYS)))
+        self.status = np.zeros((B, NST))
+        self.noise = np.zeros((B, n_obs))
+        self.device = np.ones(B, dtype=np.bool_)
+        self.feasible = np.full(B, None, dtype=object)
+        self.scenarios: list[Scenario | None] = [None] * B
+        self.params: list[TrainParams | None] = [None] * B
+        self._sc_info: list[dict[str, Any]] = [{} for _ in range(B)]
+
+    # -- resets and steps ------------------------------------------------------------
+    def reset_rows(self, rows: Any, rngs: list[np.random.Generator],
+                   options: Mapping[str, Any] | None) -> None:
+        """Start a new episode in each of `rows`, drawn from the matching generator."""
+        for b, rng in zip(rows, rngs):
+            sc, tp, packed = self.episodes.draw(rng, options)
+            self.batch.reset_row(b, packed, sc.speed_m_s)
+            self.scenarios[b], self.params[b] = sc, tp
+            self._sc_info[b] = _scenario_info(sc)
+            self.feasible[b] = self.episodes.feasible_estimate(sc, packed)
+            self.device[b] = sc.device_available
+            r = self.R[b]
+            r[:] = 0.0
+            r[R_V0] = r[R_V] = sc.speed_m_s
+            r[R_DEVICE] = 1.0 if sc.device_available else 0.0
+            r[R_SLOPE] = sc.slope_permille
+            r[R_MASS] = sc.mass_t
+        mask = np.zeros(self.n, dtype=np.bool_)
+        mask[rows] = True
+        self.batch.measure(mask)
+        self.draw_noise_rows(rows, rngs)
+        self._post(mask, reset=True)
+        self.draw_noise_rows(rows, rngs)  # the noise of each row's next step
+
+    def step(self, A: np.ndarray, active: np.ndarray) -> int:
+        """Map the actions of the `active` rows, advance them, observe and reward them.
+
+        Returns -1, or the first row whose action is invalid (then nothing was advanced).
+        """
+        cfg, bt = self.cfg, self.batch
+        bad = map_actions(A, cfg.discrete, cfg.torque_levels, cfg.per_axle, cfg.per_section,
+                          cfg.max_torque_nm, self.device, active, bt.torque_cmd, bt.magnet_cmd)
+        if bad >= 0:
+            return bad
+        bt.advance(active, cfg.h, cfg.n_sub)
+        self._post(active, reset=False)
+        return -1
+
+    def _post(self, mask: np.ndarray, reset: bool) -> None:
+        post_step(self.batch.meas, self.batch.torque_cmd, self.R, self.C, self.sel,
+                  self.noise_std, self.noise, self.batch.t_taken, mask, reset, self.obs,
+                  self.comp, self.status)
+
+    def draw_noise_rows(self, rows: Any, rngs: list[np.random.Generator]) -> None:
+        """Sensor noise of the next observation of each row (nothing if noise-free)."""
+        if self.draw_noise:
+            n = self.noise.shape[1]
+            for b, rng in zip(rows, rngs):
+                self.noise[b] = rng.standard_normal(n)
+
+    def action_error(self, action: Any, b: int) -> ValueError:
+        """The error for an invalid action of row `b`."""
+        what = (f"entries must be integers in the MultiDiscrete ranges "
+                f"{self.action_space.nvec.tolist()}" if self.cfg.discrete
+                else "entries must be finite")
+        where = f" for sub-env {b}" if self.n > 1 else ""
+        return ValueError(f"invalid action {action!r}{where}: {what}")
+
+    def as_array(self, action: Any, batched: bool) -> np.ndarray:
+        """Action(s) as float64 (n, n_act), or a clear error; a single env takes (n_act,)."""
+        if action is None or isinstance(action, (str, bytes)):
+            raise TypeError(f"action must be numeric, got {action!r}")
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise TypeError(f"action must be numeric, got {action!r}") from None
+        n_act = self.cfg.n_act
+        shape = (self.n, n_act) if batched else (n_act,)
+        if a.shape != shape:
+            raise ValueError(f"action must have shape {shape}, got shape {a.shape}: {action!r}")
+        return a.reshape(self.n, n_act)
+
+    # -- infos -----------------------------------------------------------------------
+    def row_info(self, b: int) -> dict[str, Any]:
+        """The info dict of row `b`: fresh objects every call."""
+        R, st = self.R[b], self.status[b]
+        info: dict[str, Any] = {k: float(R[c]) for k, c in _INFO_R}
+        stopped = bool(st[ST_STOPPED])
+        info["stop_distance_m"] = info["distance_m"] if stopped else None
+        info.update({k: bool(st[c]) for k, c in _INFO_ST})
+        locked = bool(st[ST_LOCKED])
+        info["wheel_lock"] = bool(R[R_LOCKED_EVER])
+        info["locked"] = locked
+        info["cost"] = 1.0 if locked else 0.0
+        info.update({k: float(R[c]) for k, c in _INFO_R2})
+        info["end_reason"] = END_REASONS[int(st[ST_REASON])]
+        info["reward_components"] = dict(zip(REWARD_KEYS, self.comp[b].tolist()))
+        info["feasible_estimate"] = self.feasible[b]
+        info["scenario"] = {k: _fresh(v) for k, v in self._sc_info[b].items()}
+        return info
+
+    def infos(self, mask: np.ndarray | None = None) -> dict[str, Any]:
+        """Batched infos as Gymnasium builds them: per key an array over the rows and a
+        ``_key`` mask; rows outside `mask` (default: all) hold 0 / None, as SyncVectorEnv."""
+        R, st = self.R, self.status
+        B = self.n
+        rows = np.ones(B, dtype=np.bool_) if mask is None else np.asarray(mask, dtype=np.bool_)
+        stopped = st[:, ST_STOPPED] > 0
+        locked = st[:, ST_LOCKED] > 0
+        values: dict[str, Any] = {k: R[:, c].copy() for k, c in _INFO_R}
+        values["stop_distance_m"] = np.where(stopped, R[:, R_X], np.nan)
+        values.update({k: st[:, c] > 0 for k, c in _INFO_ST})
+        values["wheel_lock"] = R[:, R_LOCKED_EVER] > 0
+        values["locked"] = locked
+        values["cost"] = locked.astype(np.float64)
+        values.update({k: R[:, c].copy() for k, c in _INFO_R2})
+        values["end_reason"] = np.array([END_REASONS[int(c)] for c in st[:, ST_REASON]],
+                                        dtype=object)
+        values["reward_components"] = {k: self.comp[:, j].copy()
+                                       for j, k in enumerate(REWARD_KEYS)}
+        values["feasible_estimate"] = self.feasible.copy()
+        values["scenario"] = self._scenario_arrays()
+        return _masked(values, rows)
+
+    def _scenario_arrays(self) -> dict[str, np.ndarray]:
+        out: dict[str, np.ndarray] = {}
+        for k in ("name",) + tuple(DEFAULT_CONFIG):
+            items = [_fresh(d.get(k)) for d in self._sc_info]
+            if k in ("mass_t", "slope_permille", "speed_m_s", "curve_radius_m"):
+                out[k] = np.array(items, dtype=np.float64)
+            elif k in ("device_available", "load_transfer"):
+                out[k] = np.array(items, dtype=np.bool_)
+            else:
+                arr = np.empty(self.n, dtype=object)
+                arr[:] = items
+                out[k] = arr
+        return out
+
+
+def _masked(values: Mapping[str, Any], rows: np.ndarray) -> dict[str, Any]:
+    """Gymnasium's batched-info layout: `values` with a ``_key`` mask each; rows outside
+    the mask reset to the default (0, False or None)."""
+    out: dict[str, Any] = {}
+    full = bool(rows.all())
+    for k, v in values.items():
+        if isinstance(v, Mapping):
+            v = _masked(v, rows)
+        elif not full:
+            v = v.copy()
+            v[~rows] = None if v.dtype == object else 0
+        out[k], out[f"_{k}"] = v, rows.copy()
+    return out
