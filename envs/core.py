@@ -241,10 +241,8 @@ class Episodes:
         return None
 
 
-# info keys read from the row array R (floats) and the status array (bools)
-_INFO_R = (("distance_m", R_X), ("speed_m_s", R_V), ("time_s", R_TIME))
-_INFO_ST = (("stopped", ST_STOPPED), ("success", ST_SUCCESS))
-_INFO_R2 = (("lock_time_s", R_LOCKTIME), ("max_slip", R_MAXSLIP))
+_FLOAT_FIELDS = frozenset({"mass_t", "slope_permille", "speed_m_s", "curve_radius_m"})
+_BOOL_FIELDS = frozenset({"device_available", "load_transfer"})
 
 
 def _scenario_info(sc: Scenario) -> dict[str, Any]:
@@ -294,6 +292,8 @@ class BrakingCore:
         self.scenarios: list[Scenario | None] = [None] * B
         self.params: list[TrainParams | None] = [None] * B
         self._sc_info: list[dict[str, Any]] = [{} for _ in range(B)]
+        self._scen = {k: np.full(B, None, dtype=object) for k in ("name",) + tuple(DEFAULT_CONFIG)}
+        self._dict_rails = False  # a row's rail is a dict of Polach parameters
 
     # -- resets and steps ------------------------------------------------------------
     def reset_rows(self, rows: Any, rngs: list[np.random.Generator],
@@ -303,7 +303,9 @@ class BrakingCore:
             sc, tp, packed = self.episodes.draw(rng, options)
             self.batch.reset_row(b, packed, sc.speed_m_s)
             self.scenarios[b], self.params[b] = sc, tp
-            self._sc_info[b] = _scenario_info(sc)
+            self._sc_info[b] = info = _scenario_info(sc)
+            for k, arr in self._scen.items():
+                arr[b] = info[k]
             self.feasible[b] = self.episodes.feasible_estimate(sc, packed)
             self.device[b] = sc.device_available
             r = self.R[b]
@@ -312,6 +314,7 @@ class BrakingCore:
             r[R_DEVICE] = 1.0 if sc.device_available else 0.0
             r[R_SLOPE] = sc.slope_permille
             r[R_MASS] = sc.mass_t
+        self._dict_rails = any(isinstance(r, dict) for r in self._scen["rail"])
         mask = np.zeros(self.n, dtype=np.bool_)
         mask[rows] = True
         self.batch.measure(mask)
@@ -369,22 +372,26 @@ class BrakingCore:
 
     # -- infos -----------------------------------------------------------------------
     def row_info(self, b: int) -> dict[str, Any]:
-        """The info dict of row `b`: fresh objects every call."""
-        R, st = self.R[b], self.status[b]
-        info: dict[str, Any] = {k: float(R[c]) for k, c in _INFO_R}
-        stopped = bool(st[ST_STOPPED])
-        info["stop_distance_m"] = info["distance_m"] if stopped else None
-        info.update({k: bool(st[c]) for k, c in _INFO_ST})
-        locked = bool(st[ST_LOCKED])
-        info["wheel_lock"] = bool(R[R_LOCKED_EVER])
-        info["locked"] = locked
-        info["cost"] = 1.0 if locked else 0.0
-        info.update({k: float(R[c]) for k, c in _INFO_R2})
-        info["end_reason"] = END_REASONS[int(st[ST_REASON])]
-        info["reward_components"] = dict(zip(REWARD_KEYS, self.comp[b].tolist()))
-        info["feasible_estimate"] = self.feasible[b]
-        info["scenario"] = {k: _fresh(v) for k, v in self._sc_info[b].items()}
-        return info
+        """The info dict of row `b` (the keys of :meth:`infos`): fresh objects every call."""
+        R, st = self.R[b].tolist(), self.status[b].tolist()
+        x, stopped, locked = R[R_X], st[ST_STOPPED] > 0.0, st[ST_LOCKED] > 0.0
+        return {
+            "distance_m": x,
+            "speed_m_s": R[R_V],
+            "time_s": R[R_TIME],
+            "stop_distance_m": x if stopped else None,
+            "stopped": stopped,
+            "success": st[ST_SUCCESS] > 0.0,
+            "wheel_lock": R[R_LOCKED_EVER] > 0.0,
+            "locked": locked,
+            "cost": 1.0 if locked else 0.0,
+            "lock_time_s": R[R_LOCKTIME],
+            "max_slip": R[R_MAXSLIP],
+            "end_reason": END_REASONS[int(st[ST_REASON])],
+            "reward_components": dict(zip(REWARD_KEYS, self.comp[b].tolist())),
+            "feasible_estimate": self.feasible[b],
+            "scenario": {k: _fresh(v) for k, v in self._sc_info[b].items()},
+        }
 
     def infos(self, mask: np.ndarray | None = None) -> dict[str, Any]:
         """Batched infos as Gymnasium builds them: per key an array over the rows and a
@@ -394,33 +401,37 @@ class BrakingCore:
         rows = np.ones(B, dtype=np.bool_) if mask is None else np.asarray(mask, dtype=np.bool_)
         stopped = st[:, ST_STOPPED] > 0
         locked = st[:, ST_LOCKED] > 0
-        values: dict[str, Any] = {k: R[:, c].copy() for k, c in _INFO_R}
-        values["stop_distance_m"] = np.where(stopped, R[:, R_X], np.nan)
-        values.update({k: st[:, c] > 0 for k, c in _INFO_ST})
-        values["wheel_lock"] = R[:, R_LOCKED_EVER] > 0
-        values["locked"] = locked
-        values["cost"] = locked.astype(np.float64)
-        values.update({k: R[:, c].copy() for k, c in _INFO_R2})
-        values["end_reason"] = np.array([END_REASONS[int(c)] for c in st[:, ST_REASON]],
-                                        dtype=object)
-        values["reward_components"] = {k: self.comp[:, j].copy()
-                                       for j, k in enumerate(REWARD_KEYS)}
-        values["feasible_estimate"] = self.feasible.copy()
-        values["scenario"] = self._scenario_arrays()
+        values: dict[str, Any] = {
+            "distance_m": R[:, R_X].copy(),
+            "speed_m_s": R[:, R_V].copy(),
+            "time_s": R[:, R_TIME].copy(),
+            "stop_distance_m": np.where(stopped, R[:, R_X], np.nan),
+            "stopped": stopped,
+            "success": st[:, ST_SUCCESS] > 0,
+            "wheel_lock": R[:, R_LOCKED_EVER] > 0,
+            "locked": locked,
+            "cost": locked.astype(np.float64),
+            "lock_time_s": R[:, R_LOCKTIME].copy(),
+            "max_slip": R[:, R_MAXSLIP].copy(),
+            "end_reason": np.array([END_REASONS[int(c)] for c in st[:, ST_REASON]], dtype=object),
+            "reward_components": {k: self.comp[:, j].copy() for j, k in enumerate(REWARD_KEYS)},
+            "feasible_estimate": self.feasible.copy(),
+            "scenario": self._scenario_arrays(),
+        }
         return _masked(values, rows)
 
     def _scenario_arrays(self) -> dict[str, np.ndarray]:
+        """The rows' scenarios, one array per field (fresh arrays, fresh rail dicts)."""
         out: dict[str, np.ndarray] = {}
-        for k in ("name",) + tuple(DEFAULT_CONFIG):
-            items = [_fresh(d.get(k)) for d in self._sc_info]
-            if k in ("mass_t", "slope_permille", "speed_m_s", "curve_radius_m"):
-                out[k] = np.array(items, dtype=np.float64)
-            elif k in ("device_available", "load_transfer"):
-                out[k] = np.array(items, dtype=np.bool_)
+        for k, arr in self._scen.items():
+            if k in _FLOAT_FIELDS:
+                out[k] = arr.astype(np.float64)
+            elif k in _BOOL_FIELDS:
+                out[k] = arr.astype(np.bool_)
             else:
-                arr = np.empty(self.n, dtype=object)
-                arr[:] = items
-                out[k] = arr
+                out[k] = arr.copy()
+        if self._dict_rails:
+            out["rail"][:] = [_fresh(r) for r in out["rail"]]
         return out
 
 

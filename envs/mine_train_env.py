@@ -213,7 +213,8 @@ class MineTrainBrakingEnv(gym.Env):
         core = self.core
         if core.step(core.as_array(action, batched=False), self._all) >= 0:
             raise core.action_error(action, 0)
-        core.draw_noise_rows([0], [self.np_random])  # for the next step
+        if core.draw_noise:  # the noise of the next step
+            core.noise[0] = self.np_random.standard_normal(core.noise.shape[1])
         status = core.status[0]
         terminated = bool(status[ST_TERM])
         self._needs_reset = terminated

@@ -60,7 +60,9 @@ A_MG = 42  # 2 values: braking torque on the gears
 A_KC = 44  # 1 value: resistance slope of the car string
 A_PNC = 45  # 1 value: power of all non-conservative and external forces
 A_FC = 46  # 1 value: coupler force on the locomotive, compression positive
-NA = 47
+A_SGM = 47  # 4 values: regularised sign of each magnet section's speed (its sliding direction)
+A_DSGM = 51  # 4 values: its derivative
+NA = 55
 
 # wheel k = 2 (i - 1) + (n - 1): axle sign sigma_i (+1 head axle) and side sign sigma_n (+1 right)
 SIG_I = np.array([1.0, 1.0, -1.0, -1.0])
@@ -145,11 +147,13 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
     # load transfer: lever arms below the centre of gravity (axle boxes and thrust rods at
     # axle height, coupler) and the share k_re of the brake torques reacted by the body
     d_ab, d_c, k_re = p[P_d_ab], p[P_d_c], p[P_k_re]
-    sph, cph = math.sin(q[IPH]), math.cos(q[IPH])
+    cph = 1.0 / math.sqrt(sec2ph)  # cos(phi), sin(phi) from the tangent already at hand
+    sph = tph * cph
 
     # magnet device state
     for k in range(4):
         aux[A_Z + k] = magnet_contact(mag[k], s[ILAM + k])
+        aux[A_SGM + k], aux[A_DSGM + k] = sat(qd[IXM + k] / v_fric)
 
     # actual torque on the wheels (per wheel of axle i)
     M1, M2 = s[IM], s[IM + 1]
@@ -169,7 +173,7 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
         # wheel + rail vertical under a rigid contact; the track equation gives N_in.
         # N_F is the vertical component of the section's inclined thrust, which carries the
         # pole-shoe sliding friction: it follows that friction (0 at standstill)
-        N_F = aux[A_Z + k] * p[P_N_F] * sat(qd[IXM + k] / v_fric)[0]
+        N_F = aux[A_Z + k] * p[P_N_F] * aux[A_SGM + k]
         pnc += N_F * qd[IZW + k]
         track_z = p[P_c_oz] * q[IZW + k] + p[P_b_oz] * qd[IZW + k]
         pnc -= p[P_b_oz] * qd[IZW + k] ** 2
@@ -269,7 +273,7 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
         Qph += Fm_t * d_ab * cph
         vm = qd[IXM + k]
         F0 = aux[A_Z + k] * p[P_F_m]
-        sg, dsg = sat(vm / v_fric)
+        sg, dsg = aux[A_SGM + k], aux[A_DSGM + k]
         Ffr = F0 * sg
         aux[A_KXM + k] = F0 * dsg / v_fric
         pnc -= Ffr * vm
@@ -287,11 +291,10 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
     # a car string lighter than CAR_MERGE_KG rides on the body (m_cl): its gravity and
     # running resistance act there (params.pack)
     m_cl = p[P_m_cl]
-    Qx += m_cl * g * sin_a
-    Wl0 = m_cl * (p[P_w_v] + p[P_w_R])
-    Wl = Wl0 * sat(v / v_fric)[0]
-    Qx -= Wl
-    pnc -= Wl * v
+    if m_cl > 0.0:
+        Wl = m_cl * (p[P_w_v] + p[P_w_R]) * sat(v / v_fric)[0]
+        Qx += m_cl * g * sin_a - Wl
+        pnc -= Wl * v
     vc = qd[IXC]
     Wc0 = m_c * (p[P_w_v] + p[P_w_R])
     sg, dsg = sat(vc / v_fric)
@@ -340,7 +343,7 @@ def mechanical_energy(s: np.ndarray, p: np.ndarray) -> float:
     m_w, m_b, m_bz, m_m, m_c = p[P_m_w], p[P_m_b], p[P_m_bz], p[P_m_m], p[P_m_c]
     a_p, b_p, inv_R = p[P_a_p], p[P_b_p], p[P_inv_R]
     m_cl, d_ab, d_c = p[P_m_cl], p[P_d_ab], p[P_d_c]
-    sph = math.sin(q[IPH])
+    sph = math.tan(q[IPH]) / math.sqrt(1.0 + math.tan(q[IPH]) ** 2)  # sin(phi), as evaluate
     ke = 0.5 * (m_b + m_cl + p[P_I_z] * inv_R * inv_R) * qd[IX] ** 2
     ke += 0.5 * m_bz * (qd[IZ] ** 2 + qd[IY] ** 2)
     ke += 0.5 * (p[P_I_x] * qd[ITH] ** 2 + p[P_I_y] * qd[IPH] ** 2 + p[P_I_z] * qd[IPS] ** 2)
