@@ -29,6 +29,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from envs.observation import SENSOR_OBS_NAMES
 from envs.physics import oracle as physics_oracle
 from envs.physics import runs
 from envs.physics.params import TrainParams
@@ -90,13 +91,13 @@ def encode(torque_axle: np.ndarray, magnet: np.ndarray, action_dim: int,
 
 
 class ObsDecoder:
-    """Physical quantities from a batch of observations, via the env's OBS_NAMES / OBS_SCALE."""
+    """Physical quantities from a batch of observations of the named layout (OBS_SCALE)."""
 
-    def __init__(self) -> None:
-        from envs import mine_train_env as E  # the env module defines the layout
+    def __init__(self, names: tuple[str, ...] | None = None) -> None:
+        from envs.observation import OBS_NAMES, OBS_SCALE
 
-        self.names = tuple(E.OBS_NAMES)
-        self.scale = dict(E.OBS_SCALE)
+        self.names = tuple(OBS_NAMES if names is None else names)
+        self.scale = dict(OBS_SCALE)
 
     def has(self, name: str) -> bool:
         return name in self.names
@@ -105,6 +106,12 @@ class ObsDecoder:
         if name not in self.names:
             raise ValueError(f"the observation has no {name!r} (it has {self.names})")
         return obs[:, self.names.index(name)].astype(float) * float(self.scale.get(name, 1.0))
+
+
+def env_obs_names(env: Any) -> tuple[str, ...] | None:
+    """The observation names of a (possibly wrapped) MineTrainBraking env, if it has them."""
+    cfg = getattr(getattr(env, "unwrapped", env), "config", None)
+    return tuple(cfg.obs_names) if cfg is not None and hasattr(cfg, "obs_names") else None
 
 
 # ---------------------------------------------------------------------------
@@ -242,75 +249,110 @@ class BestFixed(BasePolicy):
 # ---------------------------------------------------------------------------
 # slip controller (wheel-slide protection) from measurements only
 # ---------------------------------------------------------------------------
-class SlipController(BasePolicy):
-    """Wheel-slide protection: drive the largest measured slip to `slip_target`.
+#: creep reference-speed floor of the slip estimate, m/s (the model's own v_eps)
+SLIP_V_EPS_M_S = 0.05
+#: the slip controller never aims above this relative slip (below the lock-up rule's 0.5)
+MAX_SLIP_TARGET = 0.4
 
-    Incremental law on the measured torque: ``cmd = T_meas + gain (s* - s_max) / s*``
-    per axle, so with little slip the torque ramps up at the actuator's rate and past the
-    set point it backs off in proportion. The magnet is lowered (and kept down) when the
-    device is fitted and the slope is at least `magnet_slope_permille`, or the slip reaches
-    the set point (adhesion-limited braking), or the stop projected from the measured
-    deceleration would not fit in the distance left.
+
+def measured_slip(v: np.ndarray, wheel_speed: np.ndarray) -> np.ndarray:
+    """Relative slip per wheel from the ground-speed sensor `v` (B,) and the wheel
+    circumferential speeds (B, 4): (v - omega r) / sqrt(v^2 + v_eps^2), as the model's."""
+    return (v[:, None] - wheel_speed) / np.sqrt(v[:, None] ** 2 + SLIP_V_EPS_M_S ** 2)
+
+
+class SlipController(BasePolicy):
+    """Wheel-slide protection on what a locomotive measures, one torque per axle.
+
+    Reads the `sensors` observation: the slip of each wheel is estimated from its measured
+    circumferential speed and the ground-speed sensor (:func:`measured_slip`); each axle's
+    torque follows the incremental law ``cmd = T_meas + gain clip((s* - s) / s*, -3, 1)`` on
+    its more slipping wheel, so with little slip the torque ramps up at the actuator's rate
+    and past the set point it backs off in proportion. At low speed the set point is a slip
+    velocity of at least `min_slip_speed_m_s` (s* >= u_min / V), as wheel-slide protection
+    does: there the relative slip is noisy and the adhesion peak lies at large slips. The magnet is lowered (and kept down)
+    when the device is fitted and the slope is at least `magnet_slope_permille`, or an axle
+    reaches the set point, or the stop projected from the measured deceleration would not
+    fit in the distance left. The defaults are tuned on the training distribution
+    (`minebrake tune-slip`, docs/benchmark.md).
     """
 
+    #: the env settings it needs: the deployable observation, one torque per axle
+    env_kwargs = {"observation": "sensors", "per_axle": True}
+
     def __init__(self, slip_target: float = 0.03, gain_nm: float = 150.0,
-                 magnet_slope_permille: float = 5.0, *, action_dim: int = 2,
+                 magnet_slope_permille: float = 5.0, *, min_slip_speed_m_s: float = 0.02,
+                 action_dim: int = 3,
                  max_torque_nm: float = MAX_TORQUE_NM) -> None:
         super().__init__(action_dim)
-        for name, v in (("slip_target", slip_target), ("gain_nm", gain_nm)):
+        for name, v in (("slip_target", slip_target), ("gain_nm", gain_nm),
+                        ("min_slip_speed_m_s", min_slip_speed_m_s)):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be positive, got {v!r}")
         if not 0 < slip_target < LOCK_SLIP:
             raise ValueError(f"slip_target must be in (0, {LOCK_SLIP}), got {slip_target!r}")
         self.slip_target, self.gain_nm = float(slip_target), float(gain_nm)
+        self.min_slip_speed = float(min_slip_speed_m_s)
         self.magnet_slope = float(magnet_slope_permille)
         self.max_torque_nm = float(max_torque_nm)
         self.name = "slip"
         self._latched: np.ndarray = np.zeros(0, dtype=bool)
-        self._dec: ObsDecoder | None = None
+        self._dec = ObsDecoder(SENSOR_OBS_NAMES)
+
+    def bind(self, env: Any) -> "SlipController":
+        super().bind(env)
+        names = env_obs_names(env)
+        if names is not None:
+            self._dec = ObsDecoder(names)
+        return self
 
     def reset(self) -> None:
         self._latched = np.zeros(0, dtype=bool)
 
     def command_batch(self, slip: np.ndarray, torque: np.ndarray, v: np.ndarray,
                       decel: np.ndarray, slope: np.ndarray, dist_left: np.ndarray,
-                      device: np.ndarray, latched: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Physical core on a batch: slip (B,4), measured torque (B,2) -> (torque (B,2), magnet (B,))."""
+                      device: np.ndarray, latched: np.ndarray,
+                      target: np.ndarray | float | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """The law on a batch: slip (B,4), measured torque (B,2) -> (torque (B,2), magnet (B,)).
+
+        `target`: the slip set point, a scalar or per axle (B, 2); default `slip_target`."""
         s_axle = np.column_stack([slip[:, 0:2].max(axis=1), slip[:, 2:4].max(axis=1)])
-        err = (self.slip_target - s_axle) / self.slip_target
-        cmd = np.clip(torque + self.gain_nm * np.clip(err, -3.0, 1.0), 0.0, self.max_torque_nm)
+        tgt = np.broadcast_to(self.slip_target if target is None else target, s_axle.shape)
+        # at low speed the target is a slip velocity of at least min_slip_speed: the relative
+        # slip of a slow train is noisy, and its adhesion peak moves to large slips
+        V = np.sqrt(v * v + SLIP_V_EPS_M_S ** 2)[:, None]
+        tgt_eff = np.minimum(np.maximum(tgt, self.min_slip_speed / V), MAX_SLIP_TARGET)
+        err = np.clip((tgt_eff - s_axle) / tgt_eff, -3.0, 1.0)
+        cmd = np.clip(torque + self.gain_nm * err, 0.0, self.max_torque_nm)
         projected = v * v / (2.0 * np.maximum(decel, 1e-3))
-        want = (slope >= self.magnet_slope) | (s_axle.max(axis=1) >= self.slip_target) \
+        want = (slope >= self.magnet_slope) | (s_axle >= tgt).any(axis=1) \
             | (projected > 0.8 * dist_left)
         mag = (latched | want) & device
         return cmd, mag
 
-    def command(self, t: float, meas: Mapping[str, Any], scenario: Scenario | None = None
-                ) -> tuple[np.ndarray, bool]:
-        """The same law on `envs.simulate` measurements (for runs without the env)."""
-        sc = scenario or make_scenario(None)
-        if t == 0.0:
-            self.reset()
-        latched = self._latched if self._latched.size == 1 else np.zeros(1, dtype=bool)
-        cmd, mag = self.command_batch(
-            np.asarray(meas["slip"])[None], np.asarray(meas["torque"])[None],
-            np.array([meas["v"]]), np.array([-meas["accel"]]), np.array([sc.slope_permille]),
-            np.array([BRAKING_PATH_LIMIT_M - meas["x"]]), np.array([sc.device_available]), latched)
-        self._latched = mag.copy()
-        return cmd[0], bool(mag[0])
+    def sensed(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        """The quantities the law reads, decoded from a batch of `sensors` observations."""
+        d = self._dec
+        v = d.get(obs, "speed")
+        ws = np.column_stack([d.get(obs, f"wheel_speed_{w}") for w in ("11", "12", "21", "22")])
+        b = obs.shape[0]
+        return {"slip": measured_slip(v, ws),
+                "torque": np.column_stack([d.get(obs, "torque_1"), d.get(obs, "torque_2")]),
+                "v": v, "decel": d.get(obs, "decel"), "slope": d.get(obs, "slope"),
+                "dist_left": d.get(obs, "distance_left"),
+                "device": (d.get(obs, "device_available") > 0.5 if d.has("device_available")
+                           else np.ones(b, bool))}
 
-    def act_batch(self, obs: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
-        d = self._dec = self._dec or ObsDecoder()
+    def act_batch(self, obs: np.ndarray, episode_start: np.ndarray,
+                  target: np.ndarray | None = None) -> np.ndarray:
         b = obs.shape[0]
         if self._latched.shape != (b,):
             self._latched = np.zeros(b, dtype=bool)
         self._latched[episode_start] = False
-        slip = np.column_stack([d.get(obs, f"slip_{w}") for w in ("11", "12", "21", "22")])
-        torque = np.column_stack([d.get(obs, "torque_1"), d.get(obs, "torque_2")])
-        device = d.get(obs, "device_available") > 0.5 if d.has("device_available") else np.ones(b, bool)
-        cmd, mag = self.command_batch(slip, torque, d.get(obs, "speed"), d.get(obs, "decel"),
-                                      d.get(obs, "slope"), d.get(obs, "distance_left"), device,
-                                      self._latched)
+        m = self.sensed(obs)
+        cmd, mag = self.command_batch(m["slip"], m["torque"], m["v"], m["decel"], m["slope"],
+                                      m["dist_left"], m["device"], self._latched, target)
         self._latched = mag.copy()
         return encode(cmd, mag, self.action_dim, self.max_torque_nm)
 
@@ -322,10 +364,13 @@ class Oracle(BasePolicy):
     """The physical bound: the true adhesion peak held at every axle, magnet down if fitted.
 
     Privileged: reads ``env.unwrapped.sim.state`` and ``.p`` (true loads, speeds, adhesion).
-    On the single-torque action (shape (2,)) the weaker axle sets the common torque.
+    It brakes each axle on its own (``per_axle``), so it bounds the per-axle controllers
+    too; on a single-torque action (shape (2,)) the weaker axle sets the common torque.
     """
 
     privileged = True
+    #: the env settings it needs: one torque per axle
+    env_kwargs = {"per_axle": True}
 
     def __init__(self, env: Any = None, *, margin: float = 0.995, slip_cap: float = 0.4,
                  max_torque_nm: float | None = None) -> None:

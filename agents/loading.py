@@ -9,7 +9,8 @@ Specs, for ``evaluate``, ``compare`` and ``mass`` alike:
   braking off: only its extra wheel load acts (what the paper's methodology counts);
 * ``slip`` - the wheel-slide-protection controller;
 * ``oracle`` - the true-adhesion bound;
-* ``default`` - the shipped PPO model (``train/models/ppo_default.zip``);
+* ``default`` - the shipped learned controller (``train/models/learned_seed0.zip``, on the
+  `sensors` observation; `agents.learned`);
 * a path to a saved model (``.zip``, or a training output folder holding
   ``best_model.zip`` / ``final_model.zip``), with its VecNormalize statistics and the
   env settings it was trained with (sidecar files written by `train.training`).
@@ -41,7 +42,7 @@ BEST_RE = re.compile(r"^best-fixed(?P<suffix>\+magnet|\+load)?$")
 ALGOS = ("ppo", "sac", "td3")
 #: the model that ships with the package (``--policy default``)
 SHIPPED_MODELS = Path(__file__).resolve().parent.parent / "train" / "models"
-DEFAULT_MODEL = SHIPPED_MODELS / "ppo_default.zip"
+DEFAULT_MODEL = SHIPPED_MODELS / "learned_seed0.zip"
 
 
 @dataclass(frozen=True)
@@ -147,6 +148,20 @@ class SB3Policy:
     def reset(self) -> None:
         """Stateless (MLP policies)."""
 
+    @property
+    def observation(self) -> str:
+        """The observation mode the model was trained on (its meta; old models: full)."""
+        return str(self.meta.get("observation", self.env_kwargs.get("observation", "full")))
+
+    def bind(self, env: Any) -> "SB3Policy":
+        """Check that `env` shows the observation the model was trained on."""
+        cfg = getattr(getattr(env, "unwrapped", env), "config", None)
+        mode = getattr(cfg, "observation", None)
+        if mode is not None and mode != self.observation:
+            raise ValueError(f"{self.name} was trained on observation={self.observation!r}; "
+                             f"this env has observation={mode!r}")
+        return self
+
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
         if self.vecnorm is None:
@@ -189,7 +204,7 @@ def resolve_model_path(spec: str | os.PathLike) -> Path | None:
     return None
 
 
-def load_model(path: str | os.PathLike, device: str = "cpu", name: str | None = None) -> SB3Policy:
+def load_model(path: str | os.PathLike, device: str = "cpu", name: str | None = None) -> Any:
     """A saved model with its VecNormalize stats and sidecar settings; `name` labels it
     (default: :func:`model_label`)."""
     mp = resolve_model_path(path)
@@ -216,7 +231,14 @@ def load_model(path: str | os.PathLike, device: str = "cpu", name: str | None = 
     if sp.is_file():
         with open(sp, "rb") as fh:
             vecnorm = pickle.load(fh)
-    return SB3Policy(model, vecnorm, meta, name=name or model_label(mp, str(path)))
+    policy = SB3Policy(model, vecnorm, meta, name=name or model_label(mp, str(path)))
+    if meta.get("controller", "direct") != "direct":
+        from .learned import CONTROLLER, LearnedSlipPolicy
+
+        if meta["controller"] != CONTROLLER:
+            raise ValueError(f"{str(mp)!r}: unknown controller {meta['controller']!r} in its meta")
+        return LearnedSlipPolicy(policy)
+    return policy
 
 
 def is_baseline(spec: str) -> bool:
@@ -241,7 +263,8 @@ def load_policy(spec: str | os.PathLike, env: Any = None) -> Policy:
     if ps.kind == "best-fixed":
         return BestFixed(ps.magnet, env)
     if ps.kind == "slip":
-        return SlipController(action_dim=env_action_dim(env), max_torque_nm=max_t)
+        return SlipController(action_dim=env_action_dim(env) if env is not None else 3,
+                              max_torque_nm=max_t)
     if ps.kind == "oracle":
         return Oracle(env)
     return load_model(ps.path, name=ps.label)

@@ -117,7 +117,9 @@ class EnvConfig:
     a multiple of the 2 ms physics step. action_type: "continuous" | "discrete". per_axle /
     per_section: one torque per axle / one magnet command per section. torque_levels:
     levels per discrete torque entry. observation: "full" (privileged) | "sensors".
-    sensor_noise: std in scaled units (default 0.02 for sensors, 0 for full).
+    sensor_noise: std in scaled units (default 0.004 for sensors: 0.02 m/s on the speeds,
+    about 0.7 % of 3 m/s, a Doppler ground-speed sensor's class; 0 for full).
+    speed_sensor_bias: relative bias of the ground-speed sensor (+0.03 reads 3 % high).
     reward_weights: partial dict over DEFAULT_REWARD_WEIGHTS. max_torque_nm: torque of
     action +1, N m per wheel. randomize: field -> (lo, hi) or list. overshoot_margin_m /
     runaway_margin_m_s: episode-end margins past 40 m and above the initial speed.
@@ -131,6 +133,7 @@ class EnvConfig:
     torque_levels: int = 11
     observation: str = "full"
     sensor_noise: float | None = None
+    speed_sensor_bias: float = 0.0
     reward_weights: Mapping[str, float] | None = None
     max_torque_nm: float = MAX_TORQUE_NM
     randomize: Mapping[str, Any] | None = None
@@ -170,8 +173,10 @@ class EnvConfig:
         obs_names(self.observation)
         noise = self.sensor_noise
         if noise is None:
-            noise = 0.02 if self.observation == "sensors" else 0.0
+            noise = 0.004 if self.observation == "sensors" else 0.0
         put("sensor_noise", _positive("sensor_noise", noise, hi=10.0, allow_zero=True))
+        put("speed_sensor_bias", check_number("speed_sensor_bias", self.speed_sensor_bias,
+                                              -0.5, 0.5))
         put("reward_weights", validate_reward_weights(self.reward_weights))
         m_max = TrainParams().actuators.max_torque_nm
         put("max_torque_nm", _positive("max_torque_nm", self.max_torque_nm, hi=m_max))

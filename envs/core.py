@@ -49,11 +49,14 @@ _NCH = len(O.CHANNELS)
 
 
 @nb.njit(cache=True)
-def post_step(meas, Mcmd, R, C, sel, noise_std, noise, t_taken, mask, reset, obs, comp, status):
+def post_step(meas, Mcmd, R, C, sel, gain, noise_std, noise, t_taken, mask, reset, obs, comp,
+              status):
     """Observation, reward components and termination of the rows with `mask` set.
 
     Reads only the named measurements `meas` of the batch. With `reset` it builds the
-    observation of freshly reset rows (no reward, no time). Writes obs, comp, status, R.
+    observation of freshly reset rows (no reward, no time). Observation entry j is channel
+    sel[j] times its sensor gain[j] (a biased sensor), scaled, plus noise_std[j] x noise.
+    Writes obs, comp, status, R.
     """
     ch = np.empty(_NCH)
     limit = BRAKING_PATH_LIMIT_M
@@ -150,7 +153,7 @@ def post_step(meas, Mcmd, R, C, sel, noise_std, noise, t_taken, mask, reset, obs
         ch[24] = m[_MU0]
         for j in range(sel.shape[0]):
             c = sel[j]
-            o = ch[c] / _SCALE[c] + noise_std[j] * noise[b, j]
+            o = ch[c] * gain[j] / _SCALE[c] + noise_std[j] * noise[b, j]
             obs[b, j] = min(max(o, _LOW_B[c]), _HIGH_B[c])
 
 
@@ -241,7 +244,8 @@ class Episodes:
         return None
 
 
-_FLOAT_FIELDS = frozenset({"mass_t", "slope_permille", "speed_m_s", "curve_radius_m"})
+_FLOAT_FIELDS = frozenset({"mass_t", "slope_permille", "speed_m_s", "curve_radius_m",
+                           "thrust_angle_deg"})
 _BOOL_FIELDS = frozenset({"device_available", "load_transfer"})
 
 
@@ -250,8 +254,13 @@ def _scenario_info(sc: Scenario) -> dict[str, Any]:
 
 
 def _fresh(value: Any) -> Any:
-    """A copy of a scenario info value that shares no mutable object (the rail dict)."""
-    return dict(value) if isinstance(value, dict) else value
+    """A copy of a scenario info value that shares no mutable object (the rail dict, the
+    rail-section list and its dicts, with their rail dicts)."""
+    if isinstance(value, dict):
+        return {k: _fresh(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_fresh(v) for v in value]
+    return value
 
 
 class BrakingCore:
@@ -265,6 +274,7 @@ class BrakingCore:
         names = cfg.obs_names
         self.sel = O.selection(names)
         self.noise_std = O.noise_std(names, cfg.sensor_noise)
+        self.gain = O.sensor_gain(names, cfg.speed_sensor_bias)
         self.draw_noise = bool(np.any(self.noise_std > 0))
         self.observation_space = O.observation_space(names)
         nt, nm = (2 if cfg.per_axle else 1), (4 if cfg.per_section else 1)
@@ -337,7 +347,7 @@ class BrakingCore:
         return -1
 
     def _post(self, mask: np.ndarray, reset: bool) -> None:
-        post_step(self.batch.meas, self.batch.torque_cmd, self.R, self.C, self.sel,
+        post_step(self.batch.meas, self.batch.torque_cmd, self.R, self.C, self.sel, self.gain,
                   self.noise_std, self.noise, self.batch.t_taken, mask, reset, self.obs,
                   self.comp, self.status)
 
@@ -421,7 +431,8 @@ class BrakingCore:
         return _masked(values, rows)
 
     def _scenario_arrays(self) -> dict[str, np.ndarray]:
-        """The rows' scenarios, one array per field (fresh arrays, fresh rail dicts)."""
+        """The rows' scenarios, one array per field (fresh arrays, fresh rail dicts and
+        rail-section lists)."""
         out: dict[str, np.ndarray] = {}
         for k, arr in self._scen.items():
             if k in _FLOAT_FIELDS:
@@ -432,6 +443,9 @@ class BrakingCore:
                 out[k] = arr.copy()
         if self._dict_rails:
             out["rail"][:] = [_fresh(r) for r in out["rail"]]
+        sections = out["rail_sections"]  # a list per row: filled one by one, never broadcast
+        for b in range(self.n):
+            sections[b] = _fresh(sections[b])
         return out
 
 

@@ -56,7 +56,8 @@ OBS_SCALE: dict[str, float] = {
     "adhesion": 0.5,  # mu0, the rail's peak friction coefficient
     **{f"wheel_speed_{w}": 5.0 for w in WHEELS},  # peripheral wheel speed omega r, m/s
 }
-#: channels that get Gaussian sensor noise (in scaled units, std ``sensor_noise``)
+#: channels that get Gaussian sensor noise (in scaled units, std ``sensor_noise``: the
+#: default 0.004 of the sensors mode is 0.02 m/s on the speeds, 8 N m on the torques)
 NOISY_CHANNELS: frozenset[str] = frozenset(
     {"speed", "decel", "torque_1", "torque_2"} | {f"wheel_speed_{w}" for w in WHEELS}
     | {f"slip_{w}" for w in WHEELS} | {f"load_{w}" for w in WHEELS} | {f"force_{w}" for w in WHEELS}
@@ -113,3 +114,8 @@ def selection(names: tuple[str, ...]) -> np.ndarray:
 def noise_std(names: tuple[str, ...], sensor_noise: float) -> np.ndarray:
     """Per-entry noise std (scaled units): `sensor_noise` on the noisy channels, else 0."""
     return np.array([sensor_noise if n in NOISY_CHANNELS else 0.0 for n in names])
+
+
+def sensor_gain(names: tuple[str, ...], speed_sensor_bias: float) -> np.ndarray:
+    """Per-entry gain of the sensor reading: 1 + `speed_sensor_bias` on the ground speed."""
+    return np.array([1.0 + speed_sensor_bias if n == "speed" else 1.0 for n in names])

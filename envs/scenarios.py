@@ -1,9 +1,10 @@
 """Braking scenarios: validated configs merged over defaults (highway-env style).
 
-A scenario fixes the train, the track and the rail: trailing mass, slope, rail condition,
-initial speed, curve radius, and whether the magnetic device is fitted. How the train is
-braked is not part of it: the env's actions, or a controller given to
-`envs.simulate.simulate` (the paper's fixed programs are `envs.simulate.PAPER_PROGRAMS`).
+A scenario fixes the train, the track and the rail: trailing mass, slope, rail condition
+(and up to 3 sections of other rail along the braking path), initial speed, curve radius,
+and whether the magnetic device is fitted. How the train is braked is not part of it: the
+env's actions, or a controller given to `envs.simulate.simulate` (the paper's fixed programs
+are `envs.simulate.PAPER_PROGRAMS`).
 """
 
 from __future__ import annotations
@@ -16,8 +17,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .physics.params import (RAIL_CONDITIONS, SLOPE_RANGE_PERMILLE, Adhesion, TrainParams,
-                             check_number, validate)
+from .physics.params import (MAX_RAIL_SECTIONS, RAIL_CONDITIONS, SLOPE_RANGE_PERMILLE, Adhesion,
+                             RailSection, TrainParams, check_number, check_rail_sections,
+                             validate)
 
 from .rules import BRAKING_PATH_LIMIT_M  # noqa: F401  (kept importable from here)
 
@@ -29,7 +31,14 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "curve_radius_m": math.inf,  # m; inf = straight track
     "device_available": True,  # the magnetic rail device is fitted
     "load_transfer": True,  # the locomotive body pitches and moves load between the axles
+    "thrust_angle_deg": 45.0,  # the device's thrust angle gamma, deg, (0, 90) (an assumption)
+    # up to 3 stretches of other rail along the braking path, sorted and apart: a list of
+    # {"start_m": m, "end_m": m, "rail": name or dict}, metres from the head axle's place at
+    # t = 0; outside them `rail` applies. Empty: none
+    "rail_sections": (),
 }
+#: the keys of one rail section
+RAIL_SECTION_KEYS = ("start_m", "end_m", "rail")
 #: fields of a braking program, not of a scenario: a clear error names them
 CONTROLLER_FIELDS = ("torque_nm", "magnet")
 
@@ -49,11 +58,16 @@ class Scenario:
     curve_radius_m: float
     device_available: bool
     load_transfer: bool
+    thrust_angle_deg: float
+    #: (start_m, end_m, rail) per section, the rail normalised as `rail` is
+    rail_sections: tuple[tuple[float, float, str | tuple[tuple[str, float], ...]], ...] = ()
 
     def adhesion(self) -> Adhesion:
-        if isinstance(self.rail, str):
-            return RAIL_CONDITIONS[self.rail]
-        return Adhesion(**dict(self.rail))
+        return _adhesion(self.rail)
+
+    def sections(self) -> tuple[RailSection, ...]:
+        """The rail sections as model parameters."""
+        return tuple(RailSection(a, b, _adhesion(r)) for a, b, r in self.rail_sections)
 
     def params(self, base: TrainParams | None = None) -> TrainParams:
         """The full model parameters of this scenario."""
@@ -62,17 +76,31 @@ class Scenario:
             track={"slope_permille": self.slope_permille, "curve_radius_m": self.curve_radius_m},
             cars={"mass_kg": self.mass_t * 1000.0},
             loco={"load_transfer": self.load_transfer},
+            magnet={"thrust_angle_deg": self.thrust_angle_deg},
         )
-        p = dc_replace(p, adhesion=self.adhesion())
+        p = dc_replace(p, adhesion=self.adhesion(), rail_sections=self.sections())
         validate(p)
         return p
 
     def config(self) -> dict[str, Any]:
         d = asdict(self)
         d.pop("name")
-        if not isinstance(self.rail, str):
-            d["rail"] = dict(self.rail)
+        d["rail"] = _rail_config(self.rail)
+        d["rail_sections"] = [{"start_m": a, "end_m": b, "rail": _rail_config(r)}
+                              for a, b, r in self.rail_sections]
         return d
+
+
+def _adhesion(rail: str | tuple[tuple[str, float], ...]) -> Adhesion:
+    """The Polach law of a normalised rail (a condition name or sorted (field, value) pairs)."""
+    if isinstance(rail, str):
+        return RAIL_CONDITIONS[rail]
+    return Adhesion(**dict(rail))
+
+
+def _rail_config(rail: str | tuple[tuple[str, float], ...]) -> str | dict[str, float]:
+    """A normalised rail as the config gives it: the name, or a fresh dict."""
+    return rail if isinstance(rail, str) else dict(rail)
 
 
 def _number(key: str, value: Any, lo: float, hi: float, allow_inf: bool = False) -> float:
@@ -95,6 +123,42 @@ def _rail(value: Any) -> str | tuple[tuple[str, float], ...]:
         validate(TrainParams(adhesion=ad))
         return tuple(sorted((k, float(v)) for k, v in value.items()))
     raise TypeError(f"rail must be a condition name or a dict of adhesion parameters, got {value!r}")
+
+
+_RS = "scenario field 'rail_sections'"
+
+
+def _rail_sections(value: Any) -> tuple[tuple[float, float, Any], ...]:
+    """Normalise and check a list of rail sections ({"start_m", "end_m", "rail"} dicts)."""
+    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (list, tuple)):
+        raise TypeError(f"{_RS} must be a list of {{'start_m': m, 'end_m': m, 'rail': name or "
+                        f"dict}} sections, got {value!r}")
+    if len(value) > MAX_RAIL_SECTIONS:
+        raise ValueError(f"{_RS} has {len(value)} sections; at most {MAX_RAIL_SECTIONS} are "
+                         f"allowed")
+    out = []
+    for i, sec in enumerate(value):
+        if not isinstance(sec, Mapping):
+            raise TypeError(f"{_RS}[{i}] must be a dict with keys {list(RAIL_SECTION_KEYS)}, "
+                            f"got {sec!r}")
+        bad = sorted(set(sec) - set(RAIL_SECTION_KEYS), key=str)
+        if bad:
+            raise ValueError(f"{_RS}[{i}] has unknown key(s) {bad}; known: "
+                             f"{list(RAIL_SECTION_KEYS)}")
+        missing = [k for k in RAIL_SECTION_KEYS if k not in sec]
+        if missing:
+            raise ValueError(f"{_RS}[{i}] lacks key(s) {missing}; each section is "
+                             f"{{'start_m': m, 'end_m': m, 'rail': name or dict}}")
+        start = check_number(f"{_RS}[{i}].start_m", sec["start_m"], 0.0)
+        end = check_number(f"{_RS}[{i}].end_m", sec["end_m"], 0.0)
+        try:
+            rail = _rail(sec["rail"])
+        except (TypeError, ValueError) as e:
+            raise type(e)(f"{_RS}[{i}].rail: {e}") from None
+        out.append((start, end, rail))
+    # order, overlap and the laws: the model's own check, with the field's name
+    check_rail_sections(tuple(RailSection(a, b, _adhesion(r)) for a, b, r in out), _RS)
+    return tuple(out)
 
 
 def reject_controller_fields(config: Mapping[str, Any], what: str = "scenario field") -> None:
@@ -124,6 +188,12 @@ def validate_config(config: Mapping[str, Any]) -> dict[str, Any]:
             out[key] = _number(key, value, 40.0, 1e6, allow_inf=True)
         elif key == "rail":
             out[key] = _rail(value)
+        elif key == "rail_sections":
+            out[key] = _rail_sections(value)
+        elif key == "thrust_angle_deg":
+            out[key] = _number(key, value, 0.0, 90.0)
+            if not 0.0 < out[key] < 90.0:
+                raise ValueError(f"scenario field {key!r} must be in (0, 90) degrees, got {value!r}")
         elif key in ("device_available", "load_transfer"):
             if not isinstance(value, (bool, np.bool_)):
                 raise TypeError(f"scenario field {key!r} must be a bool, got {value!r}")

@@ -181,7 +181,7 @@ EVALUATE = ["evaluate", "--policy", "slip", "--scenarios", "paper-stage1", "--ep
 
 @pytest.mark.parametrize("command, bad", [
     (TRAIN, "file"), (TRAIN, "under_file"), (TRAIN, "proc"), (EVALUATE, "proc"),
-    (["compare", "--model", "default", "--episodes", "1", "--workers", "1"], "under_file"),
+    (["compare", "--model", "default", "--cases", "1", "--workers", "1"], "under_file"),
     (["reproduce", "--workers", "1"], "file"),
 ], ids=["train-file", "train-under-file", "train-proc", "evaluate", "compare", "reproduce"])
 def test_unusable_out_fails_first(command, bad, a_file, tmp_path):
@@ -282,7 +282,7 @@ def _evaluate_started(run: Running, _out: Path) -> bool:
 
 
 def _compare_started(run: Running, _out: Path) -> bool:
-    return b"2/3 evaluating" in run.out
+    return b"2/3 benchmarking" in run.out
 
 
 def _fig3_written(_run: Running, out: Path) -> bool:
@@ -296,7 +296,7 @@ def _imports_done(run: Running, _out: Path) -> bool:
 @pytest.mark.parametrize("command, ready, complete", [
     (["evaluate", "--policy", "slip", "--scenarios", "slopes", "--workers", "1", "--no-plots"],
      _evaluate_started, "results.json"),
-    (["compare", "--model", "default", "--episodes", "1", "--workers", "1"],
+    (["compare", "--model", "default", "--cases", "40", "--workers", "1"],
      _compare_started, "results.json"),
     (["reproduce", "--workers", "1"], _fig3_written, "reproduction.md"),
     (["mass", "--workers", "1", "--slopes", "5", "15", "25", "35", "45", "--policy", "oracle"],
@@ -399,15 +399,16 @@ def test_fork_after_the_batched_env_ran(tmp_path):
 
 def test_the_main_job_runs_twice_in_a_row(tmp_path):
     out = tmp_path / "cmp"
-    args = ("compare", "--timesteps", "512", "--episodes", "1", "--workers", "1", "--out", out)
+    args = ("compare", "--timesteps", "512", "--cases", "1", "--workers", "1", "--out", out)
     first = cli(*args, cwd=tmp_path)
     assert first.returncode == 0, first.stderr
-    run1 = meta(out / "ppo" / "final_model.zip")["run_id"]
-    (out / "ppo" / "best_model.zip").write_bytes(b"stale")  # must not survive the rerun
+    run1 = meta(out / "seed0" / "final_model.zip")["run_id"]
+    (out / "seed0" / "best_model.zip").write_bytes(b"stale")  # must not survive the rerun
     second = cli(*args, cwd=tmp_path)
     assert second.returncode == 0, second.stderr
     assert "replacing the previous comparison" in second.stdout
-    assert meta(out / "ppo" / "final_model.zip")["run_id"] != run1
-    best = out / "ppo" / "best_model.zip"
+    assert meta(out / "seed0" / "final_model.zip")["run_id"] != run1
+    best = out / "seed0" / "best_model.zip"
     assert not best.exists() or best.read_bytes() != b"stale"
-    assert json.loads((out / "results.json").read_text())["ppo"]["all"]["episodes"] == 11
+    res = json.loads((out / "results.json").read_text())["results"]
+    assert res["all"]["learned (this run)"]["cases"] == 5  # one case per suite

@@ -135,10 +135,8 @@ def test_thrust_angle_sets_the_pole_friction_at_the_papers_extra_load():
         assert mg.extra_wheel_load_n == 4000.0
         assert mg.sliding_friction_n == pytest.approx(4000.0 / math.tan(math.radians(gamma)))
         assert mg.attraction_n == pytest.approx(mg.sliding_friction_n / mg.pole_friction)
-    steep = simulate(make_scenario("paper-stage2"), t_end=40.0,
-                     params=TrainParams(magnet=MagnetDevice(thrust_angle_deg=75.0)))
-    flat = simulate(make_scenario("paper-stage2"), t_end=40.0,
-                    params=TrainParams(magnet=MagnetDevice(thrust_angle_deg=30.0)))
+    steep = simulate(make_scenario("paper-stage2", thrust_angle_deg=75.0), t_end=40.0)
+    flat = simulate(make_scenario("paper-stage2", thrust_angle_deg=30.0), t_end=40.0)
     # less pole friction with a steeper thrust: the paper's train no longer stops
     assert flat.summary()["stopped"] and flat.summary()["stop_distance_m"] < 40.0
     assert steep.x[-1] > flat.x[-1] + 10.0

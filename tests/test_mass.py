@@ -155,7 +155,8 @@ def test_mass_takes_the_one_spec_grammar(capsys):
 
     assert label("fixed:1147.0+load") == "fixed:1147+load"
     assert label("best-fixed+load") == "best-fixed+load"
-    assert label("default") == "ppo" and label("default", device=False) == "ppo[no-device]"
+    assert label("default") == "learned-seed0"
+    assert label("default", device=False) == "learned-seed0[no-device]"
     check_spec("default")  # the shipped model, as in evaluate
     for bad in ("fixed:-5", "fixed:1e9"):
         with pytest.raises(ValueError, match=r"\[0, 2000\] N m"):

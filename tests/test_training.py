@@ -125,18 +125,20 @@ def test_compare_runs_end_to_end_on_a_saved_model(trained, tmp_path, capsys):
     from train.cli import main
 
     _, path = trained
-    rc = main(["compare", "--model", str(path), "--episodes", "1", "--workers", "1",
+    rc = main(["compare", "--model", str(path), "--cases", "2", "--workers", "1",
                "--out", str(tmp_path)])
     assert rc == 0
     out = capsys.readouterr().out
-    for pol in ("| ppo |", "| fixed:1147 |", "| fixed:1147+magnet |", "| best-fixed |",
-                "| best-fixed+magnet |", "| slip |", "| oracle |"):
+    for pol in ("| learned-seed1 |", "| learned-seed2 |", "| best-fixed+magnet |", "| slip |",
+                "| oracle |"):
         assert pol in out
-    for f in ("results.csv", "results.md", "results.json", "episodes.csv", "stop_vs_slope.png",
-              "trajectories_paper-stage2.png"):
+    assert "learned controller over 3 seeds" in out
+    for f in ("results.csv", "results.md", "results.json", "episodes.csv", "paired_stop.png",
+              "seeds.md"):
         assert (tmp_path / f).stat().st_size > 0
-    data = json.loads((tmp_path / "results.json").read_text())
-    assert data["oracle"]["all"]["episodes"] == 11  # slopes 0, 5, ..., 50
+    data = json.loads((tmp_path / "results.json").read_text())["results"]
+    assert data["all"]["oracle"]["cases"] == 10  # 2 cases x 5 suites
+    assert data["all"]["oracle"]["paired_stop_ratio"] == 0.0
 
 
 def test_train_api_keeps_one_run_per_folder(tmp_path):

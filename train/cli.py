@@ -17,9 +17,11 @@ COMMANDS = [
     "train.simulate_cmd",
     "train.train_cmd",
     "train.evaluate_cmd",
+    "train.benchmark_cmd",
     "train.compare_cmd",
     "train.mass_cmd",
     "train.reproduce_cmd",
+    "train.tune_cmd",
 ]
 
 
@@ -43,7 +45,7 @@ def _prog(argv: list[str] | None) -> str:
 
 
 def _command_names() -> list[str]:
-    return [name.rsplit(".", 1)[-1].removesuffix("_cmd") for name in COMMANDS]
+    return [name.rsplit(".", 1)[-1].removesuffix("_cmd") for name in COMMANDS] + ["tune-slip"]
 
 
 def _os_message(exc: OSError) -> str:

@@ -1,40 +1,52 @@
-"""`minebrake compare`: the main job - train PPO, then evaluate it beside the baselines.
+"""`minebrake compare`: the main job - train the learned controller, then benchmark it.
 
-With no arguments: trains PPO on the randomized training distribution with the embedded
-defaults below (sized to finish, evaluation included, in about 15 minutes on 2 cores),
-then evaluates it beside fixed torque 1147 N m (magnet off and on), best fixed torque
-(magnet off and on), slip control and the oracle on the `slopes` set (0..50 per mille)
-with randomized rail conditions, prints the table and where the CSV and plots are.
+With no arguments: trains the learned slip-target controller (`agents/learned.py`: PPO
+setting the per-axle slip targets of the wheel-slide protection from the `sensors`
+observation) for one seed, then runs `minebrake benchmark` on the five held-out suites
+with it, the shipped models of the other training seeds, the slip controller, the best
+fixed torque with the device and the oracle. It prints the benchmark table and, per suite,
+the learned controller's mean and spread over the seeds.
 
-The PPO run goes to ``OUT/ppo``. The main job owns OUT: a second `compare` into the same OUT
-says so and replaces the previous comparison (its run folder and its reports) before it trains,
-so no file of the old run is ever reported as the new one's. Files in OUT/ppo that a training
-run does not write are never deleted: the command refuses instead.
+The run goes to ``OUT/seed<S>``. The main job owns OUT: a second `compare` into the same OUT
+says so and replaces the previous comparison (its run folder and its reports) before it
+trains, so no file of an old run is ever reported as the new one's. Files in the run folder
+that a training run does not write are never deleted: the command refuses instead.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 import time
+from pathlib import Path
+from typing import Any, Mapping
 
-COMPARE_TIMESTEPS = 1_000_000  # PPO env steps of the default run (~8 min on 2 cores)
-COMPARE_EPISODES = 8  # per slope scenario
-BASELINES = ("fixed:1147", "fixed:1147+magnet", "best-fixed", "best-fixed+magnet", "slip", "oracle")
-#: what a comparison writes in OUT besides the run folder OUT/ppo
-REPORTS = ("results.csv", "results.md", "results.json", "episodes.csv", "stop_vs_slope.png",
-           "trajectories_paper-stage2.png")
+COMPARE_TIMESTEPS = 1_000_000  # env steps of the default run: about 4 minutes on 2 cores
+SEEDS = (0, 1, 2)  # the training seeds of the shipped models
+BASELINES = ("slip", "best-fixed+magnet")
+#: what a comparison writes in OUT besides its run folder
+REPORTS = ("results.csv", "results.md", "results.json", "episodes.csv", "paired_stop.png",
+           "seeds.md")
+
+
+def shipped_model(seed: int) -> Path:
+    """The shipped learned controller of a training seed."""
+    from agents.loading import SHIPPED_MODELS
+
+    return SHIPPED_MODELS / f"learned_seed{seed}.zip"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("compare", help="train PPO and compare it with the baselines on slopes")
-    p.add_argument("--timesteps", type=int, default=COMPARE_TIMESTEPS, help="PPO training steps")
+    p = sub.add_parser("compare", help="train the learned controller and benchmark it")
+    p.add_argument("--timesteps", type=int, default=COMPARE_TIMESTEPS, help="training steps")
+    p.add_argument("--seed", type=int, default=0, help="training seed of this run (default 0)")
     p.add_argument("--model", default=None,
-                   help="skip training and compare this saved model ('default' = shipped model)")
-    p.add_argument("--episodes", type=int, default=COMPARE_EPISODES, help="episodes per slope")
-    p.add_argument("--seed", type=int, default=0)
+                   help="skip training and benchmark this saved model ('default' = the shipped "
+                        "seed-0 model)")
+    p.add_argument("--cases", type=int, default=100, help="benchmark cases per suite")
     p.add_argument("--n-envs", type=int, default=None)
-    p.add_argument("--workers", type=int, default=2, help="evaluation worker processes")
+    p.add_argument("--workers", type=int, default=2, help="benchmark worker processes")
     p.add_argument("--out", default="results/compare", help="output folder")
     p.set_defaults(func=run)
 
@@ -43,70 +55,95 @@ def _say(msg: str) -> None:
     print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
+def _spread(v: list[float], signed: bool = False) -> str:
+    """'mean % [min, max]' of per-seed figures in per cent."""
+    if not v:
+        return "-"
+    f = "+.1f" if signed else ".1f"
+    return f"{statistics.mean(v):{f}} % [{min(v):{f}}, {max(v):{f}}]"
+
+
+def seed_spread(summary: Mapping[str, Any], labels: list[str]) -> str:
+    """Markdown: per suite, the learned models' mean and range over the seeds."""
+    rows = ["| suite | seeds | success (feasible) mean [min, max] | stop vs oracle mean "
+            "[min, max] | lock-ups (feasible) |", "|---|---|---|---|---|"]
+    for suite, per in summary.items():
+        ms = [per[lab] for lab in labels if lab in per]
+        if not ms:
+            continue
+        s = [100 * m["feasible_success_rate"] for m in ms if m["feasible_success_rate"] is not None]
+        d = [100 * m["paired_stop_ratio"] for m in ms if m["paired_stop_ratio"] is not None]
+        lk = [m["feasible_lockups"] for m in ms]
+        rows.append(f"| {suite} | {len(ms)} | {_spread(s)} | {_spread(d, signed=True)} | "
+                    f"{', '.join(str(x) for x in lk)} |")
+    return "\n".join(rows)
+
+
 def run(args: argparse.Namespace) -> int:
-    from .evaluate_cmd import resolve
-    from .evaluation import (evaluate, overall_markdown, plot_stop_vs_slope, plot_trajectories,
-                             record_trajectories, summarize, write_reports)
-    from .files import check_out_dir
+    from agents.loading import parse_spec
+
+    from .benchmark import (BENCHMARK_ENTROPY, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, SUITES,
+                            run_benchmark, summarize, to_markdown, write_reports)
+    from .files import atomic_write, check_out_dir
     from .training import prepare_run_folder, train
 
-    if args.timesteps < 1 or args.episodes < 1 or args.workers < 1:
-        raise ValueError("--timesteps, --episodes and --workers must be >= 1")
+    if args.timesteps < 1 or args.cases < 1 or args.workers < 1:
+        raise ValueError("--timesteps, --cases and --workers must be >= 1")
     if args.n_envs is not None and args.n_envs < 1:
         raise ValueError(f"--n-envs must be >= 1, got {args.n_envs}")
     out = check_out_dir(args.out, "--out")  # before any training or evaluation
-    ppo = out / "ppo"
-    if args.model is None:
-        if ppo.is_dir() and any(ppo.iterdir()):
-            _say(f"replacing the previous comparison in {out} (its PPO run and reports)")
-        prepare_run_folder(ppo, overwrite=True)  # nothing of an old comparison stays
-        for name in REPORTS:
-            (out / name).unlink(missing_ok=True)
+    run_dir = out / f"seed{args.seed}"
     t0 = time.time()
     if args.model is None:
-        _say(f"1/3 training PPO for {args.timesteps} steps on the randomized scenarios "
-             f"(out: {ppo}) ...")
-        model = str(train("ppo", args.timesteps, None, args.seed, args.n_envs, ppo,
-                          progress_bar=True))
+        if run_dir.is_dir() and any(run_dir.iterdir()):
+            _say(f"replacing the previous comparison in {out} (its run and reports)")
+        prepare_run_folder(run_dir, overwrite=True)  # nothing of an old comparison stays
+        for name in REPORTS:
+            (out / name).unlink(missing_ok=True)
+        _say(f"1/3 training the learned controller, seed {args.seed}, {args.timesteps} steps "
+             f"(out: {run_dir}) ...")
+        model = str(train("ppo", args.timesteps, None, args.seed, args.n_envs, run_dir,
+                          progress_bar=True, controller="slip-setpoint"))
         _say(f"    trained in {time.time() - t0:.0f} s: {model}")
     else:
-        model = resolve([args.model])[0]
+        model = str(shipped_model(0)) if args.model == "default" else args.model
         _say(f"1/3 using the saved model {model}")
-    policies = [model, *BASELINES]
-    names = {model: "ppo"}
-    _say(f"2/3 evaluating {len(policies)} policies on slopes 0..50 per mille, {args.episodes} "
-         "episodes each, randomized rail conditions ...")
+    others = [str(shipped_model(s)) for s in SEEDS
+              if s != args.seed and shipped_model(s).is_file() and str(shipped_model(s)) != model]
+    specs = [model, *others, *BASELINES]
+    _say(f"2/3 benchmarking {len(specs) + 1} policies (the oracle included) on 5 suites x "
+         f"{args.cases} cases ...")
 
-    def progress(done: int, total: int, pol: str) -> None:
+    def progress(done: int, total: int) -> None:
         print(f"\r    {done}/{total} episodes", end="", file=sys.stderr, flush=True)
 
     t1 = time.time()
     try:
-        eps = evaluate(policies, "slopes", args.episodes, args.seed, True, workers=args.workers,
-                       progress=progress)
+        rows = run_benchmark(specs, cases=args.cases, workers=args.workers, progress=progress)
     finally:  # end the progress line, also on Ctrl-C or an error
         print(file=sys.stderr)
-    for e in eps:
-        e.policy = names.get(e.policy, e.policy)
-    _say(f"    evaluated in {time.time() - t1:.0f} s")
+    this = "learned (this run)" if args.model is None else parse_spec(model).label
+    for r in rows:
+        if r["policy"] == parse_spec(model).label:
+            r["policy"] = this
+    _say(f"    benchmarked in {time.time() - t1:.0f} s")
     _say("3/3 writing tables and plots ...")
-    summary = summarize(eps)
-    paths = write_reports(summary, eps, out)
-    paths["stop_vs_slope"] = plot_stop_vs_slope(eps, out / "stop_vs_slope.png")
-    trajs = record_trajectories([model, "best-fixed+magnet", "fixed:1147", "oracle"],
-                                "paper-stage2", args.seed)
-    trajs = {names.get(k, k): v for k, v in trajs.items()}
-    paths["trajectories"] = plot_trajectories(trajs, out / "trajectories_paper-stage2.png",
-                                              title="paper-stage2 (58 t, 35 per mille, dirty rail)")
+    summary = summarize(rows)
+    learned = [this, *(parse_spec(o).label for o in others)]
+    meta = {"command": "compare", "seed": args.seed, "model": model, "others": others,
+            "entropy": BENCHMARK_ENTROPY, "suites": list(SUITES), "cases": args.cases,
+            "policies": list(dict.fromkeys(r["policy"] for r in rows)), "specs": specs,
+            "resamples": BOOTSTRAP_RESAMPLES, "bootstrap_seed": BOOTSTRAP_SEED}
+    paths = write_reports(summary, rows, meta, out)
+    spread = seed_spread(summary, learned)
+    paths["seeds"] = atomic_write(out / "seeds.md", "# The learned controller over its seeds\n\n"
+                                  + spread + "\n")
     print()
-    print(overall_markdown(summary))
-    ppo, bf, orc = summary["ppo"]["all"], summary["best-fixed"]["all"], summary["oracle"]["all"]
-    gap = ppo["feasible_mean_stop_distance_m"] / orc["feasible_mean_stop_distance_m"] - 1.0
-    print(f"PPO on feasible episodes: success {100 * ppo['feasible_success_rate']:.1f} % "
-          f"(target >= 95 %), best fixed torque {100 * bf['feasible_success_rate']:.1f} %, "
-          f"best fixed + magnet {100 * summary['best-fixed+magnet']['all']['feasible_success_rate']:.1f} %; "
-          f"mean stop distance {100 * gap:+.1f} % vs the oracle (target within 10 %)")
+    print(to_markdown(summary))
+    print()
+    print(f"learned controller over {len(learned)} seeds ({', '.join(learned)}):")
+    print(spread)
     for k, v in paths.items():
-        print(f"  {k:14s} {v}")
+        print(f"  {k:10s} {v}")
     _say(f"done in {time.time() - t0:.0f} s")
     return 0

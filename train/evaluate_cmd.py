@@ -5,11 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from .sweep import BACKENDS
-
-DEFAULT_MODEL = str(Path(__file__).with_name("models") / "ppo_default.zip")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -17,13 +14,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--policy", action="append", required=True,
                    help="a saved model path or a baseline: fixed:<Nm>[+magnet], "
                         "best-fixed[+magnet], slip, oracle (repeatable); 'default' = the "
-                        "shipped PPO model")
+                        "shipped learned controller")
     p.add_argument("--scenarios", action="append", default=None,
                    help="scenario set or name (repeatable): slopes, paper, paper-stage1, slope-20 ...")
     p.add_argument("--episodes", type=int, default=8, help="episodes per scenario")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--fixed-rail", action="store_true",
-                   help="keep each scenario's rail condition (default: randomized per episode)")
+                   help="keep each scenario's rail condition in sets that draw a random rail per "
+                        "episode (slopes); named scenarios always keep theirs")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", default="results/evaluate", help="folder for CSV, markdown, plots")
     p.add_argument("--workers", type=int, default=1, help="worker processes")
@@ -36,7 +34,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def resolve(specs: list[str]) -> list[str]:
-    return [DEFAULT_MODEL if s == "default" else s for s in specs]
+    """Specs as given: `load_policy` resolves ``default`` itself (agents.loading)."""
+    return list(specs)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -33,7 +33,7 @@ from agents.loading import PolicySpec, parse_spec
 from envs.physics.params import RAIL_CONDITIONS
 from envs.physics.runs import FixedRun
 from envs.rules import BRAKING_PATH_LIMIT_M, MAX_TORQUE_NM, is_locked, is_success
-from envs.scenarios import MASS_RANGE_T, Scenario, make_scenario
+from envs.scenarios import DEFAULT_CONFIG, MASS_RANGE_T, Scenario, make_scenario
 from envs.simulate import simulate
 
 from .methodology import methodology_variants
@@ -155,24 +155,23 @@ class EnvRunner(Runner):
         self._policy = None if isinstance(policy, str) else policy
 
     def _setup(self, sc: Scenario) -> None:
+        """The env with the settings the policy declares (its meta for a saved model, e.g.
+        the sensors observation), the runner's on top, and the policy bound to it."""
+        from agents.loading import load_policy
         from envs.mine_train_env import MineTrainBrakingEnv
 
-        kwargs = dict(self.env_kwargs)
-        if isinstance(self.spec, str):
-            from agents.loading import is_baseline, load_policy
-
-            if not is_baseline(self.spec):  # a saved model: its env settings first
-                self._policy = load_policy(self.spec)
-                kwargs = {**dict(getattr(self._policy, "env_kwargs", {}) or {}), **kwargs}
-            kwargs.pop("scenario", None)
-            kwargs.pop("randomize", None)
-            self._env = MineTrainBrakingEnv(scenario=sc.config(), **kwargs)
-            if self._policy is None:
-                self._policy = load_policy(self.spec, env=self._env)
-        else:
-            self._env = MineTrainBrakingEnv(scenario=sc.config(), **kwargs)
-            if getattr(self._policy, "privileged", False) and getattr(self._policy, "env", None) is None:
-                self._policy.env = self._env
+        pol = load_policy(self.spec) if isinstance(self.spec, str) else self._policy
+        kwargs = {**dict(getattr(pol, "env_kwargs", {}) or {}), **self.env_kwargs}
+        kwargs.pop("scenario", None)
+        kwargs.pop("randomize", None)
+        self._env = MineTrainBrakingEnv(scenario=sc.config(), **kwargs)
+        if isinstance(self.spec, str) and getattr(pol, "privileged", False):
+            pol = load_policy(self.spec, env=self._env)  # reads this env's simulator
+        if getattr(pol, "privileged", False) and getattr(pol, "env", None) is None:
+            pol.env = self._env
+        if hasattr(pol, "bind"):
+            pol.bind(self._env)
+        self._policy = pol
 
     def __call__(self, sc: Scenario) -> RunOutcome:
         if self._env is None:
@@ -275,7 +274,9 @@ def allowable_mass(slope_permille: float, rail: str = "dirty", speed_m_s: float 
                    policy: Any = "best-fixed", *, device: bool | None = None,
                    rel_tol: float = DEFAULT_REL_TOL, mass_min_t: float = 0.5,
                    mass_max_t: float = MASS_RANGE_T[1], guess_t: float | None = None,
-                   curve_radius_m: float = math.inf) -> MassResult:
+                   curve_radius_m: float = math.inf,
+                   thrust_angle_deg: float = DEFAULT_CONFIG["thrust_angle_deg"],
+                   load_transfer: bool = DEFAULT_CONFIG["load_transfer"]) -> MassResult:
     """The largest trailing mass (t) that `policy` stops within 40 m without lock-up.
 
     Brackets from `guess_t` (default: the methodology's estimate for this variant) by
@@ -289,7 +290,8 @@ def allowable_mass(slope_permille: float, rail: str = "dirty", speed_m_s: float 
                          f"got {mass_min_t!r}, {mass_max_t!r}")
     runner, dev = parse_policy(policy, device)
     base = make_scenario(None, slope_permille=slope_permille, rail=rail, speed_m_s=speed_m_s,
-                         curve_radius_m=curve_radius_m, device_available=dev)
+                         curve_radius_m=curve_radius_m, device_available=dev,
+                         thrust_angle_deg=thrust_angle_deg, load_transfer=load_transfer)
     cache: dict[float, RunOutcome] = {}
     runs_before = runner.evaluations
 
@@ -301,7 +303,7 @@ def allowable_mass(slope_permille: float, rail: str = "dirty", speed_m_s: float 
 
     if guess_t is None:
         try:
-            v = methodology_variants(base.slope_permille, rail, base.speed_m_s)
+            v = methodology_variants(base.slope_permille, rail, base.speed_m_s, base.params())
             guess_t = v["device-full" if dev else "no-device"].allowable_mass_t
         except ValueError:  # the resistance alone stops the cars: the methodology sets no limit
             guess_t = mass_max_t

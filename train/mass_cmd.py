@@ -8,6 +8,9 @@ import json
 import math
 from typing import Any
 
+from envs.rules import MAX_TORQUE_NM
+from envs.scenarios import make_scenario
+
 from .mass import check_spec
 from .methodology import VARIANTS, methodology_variants
 from .sweep import BACKENDS, mass_sweep
@@ -34,6 +37,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="process pool (default) or a Ray cluster")
     p.add_argument("--ray-address", default=None, help="Ray cluster address (default: a local instance)")
     p.add_argument("--rel-tol", type=float, default=None, help="bisection bracket width / mass")
+    p.add_argument("--thrust-angle", type=float, default=45.0, metavar="DEG",
+                   help="the device's thrust angle gamma in (0, 90) deg; N_F stays the paper's "
+                        "4000 N, so the pole friction per section is N_F / tan(gamma) "
+                        "(default: 45, an assumption)")
+    p.add_argument("--load-transfer", choices=["on", "off"], default="on",
+                   help="load transfer between the axles (default: on; off = the paper's model)")
     p.add_argument("--methodology", action="store_true",
                    help="with --json: add the methodology variants as 'methodology:<variant>'")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -59,10 +68,12 @@ def collect(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, Any]]]:
     return out
 
 
-def methodology_table(slopes: list[float], rail: str, speed: float) -> dict[str, dict[str, dict[str, Any]]]:
+def methodology_table(slopes: list[float], rail: str, speed: float,
+                      thrust_angle_deg: float = 45.0) -> dict[str, dict[str, dict[str, Any]]]:
+    params = make_scenario(None, thrust_angle_deg=thrust_angle_deg).params()
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for s in slopes:
-        v = methodology_variants(s, rail, speed)
+        v = methodology_variants(s, rail, speed, params)
         base = v["no-device"].allowable_mass_t
         for name, res in v.items():
             m = res.allowable_mass_t
@@ -109,10 +120,13 @@ def run(args: argparse.Namespace) -> int:
     devices = {"on": (True,), "off": (False,), "both": (True, False)}[args.device]
     for pol in policies:  # fail on a bad spec here, before any worker starts
         check_spec(pol)
+    make_scenario(None, thrust_angle_deg=args.thrust_angle)  # checks the angle, names the field
     rows = mass_sweep(policies, args.slopes, args.rail, args.speed, devices, workers=args.workers,
-                      backend=args.backend, ray_address=args.ray_address, rel_tol=args.rel_tol)
+                      backend=args.backend, ray_address=args.ray_address, rel_tol=args.rel_tol,
+                      thrust_angle_deg=args.thrust_angle,
+                      load_transfer=args.load_transfer == "on")
     table = collect(rows)
-    meth = methodology_table(args.slopes, args.rail, args.speed)
+    meth = methodology_table(args.slopes, args.rail, args.speed, args.thrust_angle)
     if args.json:
         out = dict(table)
         if args.methodology:
@@ -121,6 +135,10 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(f"train mass allowable for braking (trailing cars, t): rail {args.rail}, "
           f"v0 {args.speed:g} m/s, 40 m path, no wheel lock-up; increments over {REFERENCE}")
+    print(f"torque cap {MAX_TORQUE_NM:g} N m per wheel (best-fixed search, methodology and env "
+          f"alike); thrust angle {args.thrust_angle:g} deg (pole friction "
+          f"{make_scenario(None, thrust_angle_deg=args.thrust_angle).params().magnet.friction_force_n:.0f}"
+          f" N per section, N_F 4000 N); load transfer {args.load_transfer}")
     print_table("simulation (bisection over the full model):", table, args.slopes)
     print()
     print_table("methodology (force balance, docs/mass.md); increments over no-device:", meth, args.slopes)

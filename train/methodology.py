@@ -25,7 +25,7 @@ import numpy as np
 
 from envs.physics.model import peak_creep_force
 from envs.physics.params import G0, RAIL_CONDITIONS, Adhesion, TrainParams, check_number, pack
-from envs.rules import BRAKING_PATH_LIMIT_M
+from envs.rules import BRAKING_PATH_LIMIT_M, MAX_TORQUE_NM
 
 #: (1 + gamma): rotating-mass factor of mine trains; 1000 (1 + gamma) / g = 110 in the
 #: textbook form of the braking condition.
@@ -69,7 +69,7 @@ def methodology_mass(slope_permille: float, *, psi: float, speed_m_s: float = 3.
                      n_wheels: int = 4, extra_wheel_load_n: float = 0.0, pole_friction_n: float = 0.0,
                      car_resistance_n_kn: float = 0.07 / G0 * 1000.0, loco_resistance_n_kn: float = 7.0,
                      inertia_coeff: float = INERTIA_COEFF, prep_time_s: float = 0.0,
-                     max_torque_nm: float = 2500.0, wheel_radius_m: float = 0.26,
+                     max_torque_nm: float = MAX_TORQUE_NM, wheel_radius_m: float = 0.26,
                      g: float = G0) -> MethodologyResult:
     """The largest trailing mass Q (t) that the braking force stops from `speed_m_s` within
     `path_m` on a downhill `slope_permille`, by the constant-deceleration force balance.
@@ -147,7 +147,7 @@ def model_constants(params: TrainParams | None = None) -> dict[str, float]:
         n_wheels=4,
         car_resistance_n_kn=tp.cars.running_resistance / G0 * 1000.0,
         loco_resistance_n_kn=tp.loco.rolling_resistance * 1000.0,
-        max_torque_nm=tp.actuators.max_torque_nm,
+        max_torque_nm=MAX_TORQUE_NM,  # the controllers' torque range, as best-fixed and the env
         wheel_radius_m=tp.loco.wheel_radius_m,
         extra_wheel_load_n=tp.magnet.extra_wheel_load_n,
         pole_friction_n=4 * tp.magnet.friction_force_n,

@@ -18,7 +18,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -104,10 +104,30 @@ def six_panels(tr: Trajectory, title: str) -> Any:
     return fig
 
 
-def stage_run(name: str) -> Trajectory:
+def stage_run(name: str, load_transfer: bool = False) -> Trajectory:
     """The paper's stage run (``paper-stage1`` / ``paper-stage2``): its fixed program
-    (`envs.simulate.PAPER_PROGRAMS`), until the stop or 30 s / 100 m."""
-    return simulate(make_scenario(name), PAPER_PROGRAMS[name], t_end=30.0, max_distance_m=100.0)
+    (`envs.simulate.PAPER_PROGRAMS`), until the stop or 30 s / 100 m; the paper's model
+    (no load transfer between the axles) unless `load_transfer`."""
+    return simulate(make_scenario(name, load_transfer=load_transfer), PAPER_PROGRAMS[name],
+                    t_end=30.0, max_distance_m=100.0)
+
+
+def both_ways_table(runs: Mapping[tuple[str, bool], Trajectory]) -> list[str]:
+    """Markdown rows: each stage without and with load transfer between the axles."""
+    rows = ["| stage | load transfer | peak F_11 / F_21, N | wheel loads 11 / 21 at the peak, N "
+            "| lock-up (first wheel, s) | braking path |", "|---|---|---|---|---|---|"]
+    for (name, transfer), tr in runs.items():
+        j = int(np.argmax(tr.F.sum(axis=1)))
+        lk = tr.locked
+        first = int(np.argmax(lk.any(axis=1))) if lk.any() else None
+        lock = "-" if first is None else (f"wheel {('11', '12', '21', '22')[int(np.argmax(lk[first]))]}"
+                                          f" at {tr.t[first]:.2f} s")
+        path = (f"{tr.x[-1]:.1f} m, stopped" if tr.stopped else f"no stop ({tr.x[-1]:.0f} m in "
+                f"{tr.t[-1]:.0f} s)")
+        rows.append(f"| {name} | {'on' if transfer else 'off (the paper)'} | "
+                    f"{np.max(tr.F[:, 0]):.0f} / {np.max(tr.F[:, 2]):.0f} | "
+                    f"{tr.N[j, 0]:.0f} / {tr.N[j, 2]:.0f} | {lock} | {path} |")
+    return rows
 
 
 def stage_figures(tr: Trajectory) -> dict[str, float | None]:
@@ -292,7 +312,8 @@ def _gap(fig6: dict[str, dict[float, float]]) -> str:
 
 
 def report(s1: dict[str, Any], s2: dict[str, Any], modes: Sequence[Fig5Mode],
-           critical: tuple[float, float, float, float], fig6: dict[str, dict[float, float]], files: Sequence[str]) -> str:
+           critical: tuple[float, float, float, float], fig6: dict[str, dict[float, float]],
+           files: Sequence[str], both_ways: Sequence[str] = ()) -> str:
     p1, p2 = PAPER["stage1"], PAPER["stage2"]
     rise = 100.0 * (modes[1].safe_torque_nm / modes[0].safe_torque_nm - 1.0)
     crise = 100.0 * (critical[1] / critical[0] - 1.0)
@@ -313,6 +334,11 @@ def report(s1: dict[str, Any], s2: dict[str, Any], modes: Sequence[Fig5Mode],
          f"| relative slip eps_11 | {p2['slip']} | {_f(s2['steady_slip'], '.4f')} (max {_f(s2['max_slip'], '.4f')}) | creep stiffness of the Polach law (Kalker c11, Hertz contact) |",
          f"| braking force F_11, N | about {p2['force_n']:.0f} | {_f(s2['steady_force_n'])} | the same torque (1147 N m / r = 4412 N) less the wheel-inertia share |",
          f"| braking path, m | {p2['stop_distance_m']:.0f} | {_f(s2['distance_m'], '.1f')} (stopped: {_f(s2['stopped'])}, {_f(s2['stop_time_s'], '.1f')} s) | the model also counts the pole-shoe friction 4 x 4 kN of system (1), which shortens the stop |",
+         "", "## Stages 1 and 2 with and without load transfer between the axles", "",
+         "The paper's model keeps the four wheel loads equal (Figs. 3-4 above). With the body's "
+         "pitch under the braking forces, the cars' push and the motor reactions "
+         "(`Locomotive.load_transfer`, docs/model.md), the head axle gains load and the rear axle "
+         "loses it:", "", *both_ways,
          "", "## Fig. 5 - braking force against braking torque", "",
          "| quantity | paper | this model |", "|---|---|---|",
          f"| largest safe torque, mode 1, N m (paper's 58 t train, lock-up within ramp + 3 s) | about 1147 (locks at 1147) | {modes[0].safe_torque_nm:.0f} |",
@@ -388,6 +414,9 @@ def reproduce(out: str | os.PathLike = "reproduction", *, slopes: Sequence[float
                 raise ValueError(f"{name} must be finite numbers >= 0, got {v!r}")
     tr1, tr2 = stage_run("paper-stage1"), stage_run("paper-stage2")
     s1, s2 = stage_figures(tr1), stage_figures(tr2)
+    both = both_ways_table({(n, t): (tr if not t else stage_run(n, True))
+                            for n, tr in (("paper-stage1", tr1), ("paper-stage2", tr2))
+                            for t in (False, True)})
     save_figure(six_panels(tr1, "Fig. 3 - motor braking (paper-stage1: 58 t, 35 per mille, dirty, 1147 N m)"),
                 out / "fig3.png")
     save_figure(six_panels(tr2, "Fig. 4 - motor braking + magnetic rail device (paper-stage2)"), out / "fig4.png")
@@ -397,7 +426,7 @@ def reproduce(out: str | os.PathLike = "reproduction", *, slopes: Sequence[float
     fig6 = fig6_data(slopes, workers=workers, backend=backend)
     save_figure(fig6_figure(fig6), out / "fig6.png")
     files = ["fig3.png", "fig4.png", "fig5.png", "fig6.png", "reproduction.md"]
-    write_text(out / "reproduction.md", report(s1, s2, modes, critical, fig6, files))
+    write_text(out / "reproduction.md", report(s1, s2, modes, critical, fig6, files, both))
     return {"stage1": s1, "stage2": s2,
             "fig5": [{"magnet": m.magnet, "safe_torque_nm": m.safe_torque_nm, "lock_force_n": m.lock_force_n,
                       "adhesion_limit_n": m.adhesion_limit_n} for m in modes],

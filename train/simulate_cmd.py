@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from envs.physics.params import RAIL_CONDITIONS
 from envs.scenarios import make_scenario, scenario_names
 from envs.simulate import PAPER_PROGRAMS, FixedProgram, simulate
 
@@ -16,6 +17,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--slope", type=float, help="downhill slope, per mille (0..50)")
     p.add_argument("--rail", help="rail condition: dry, wet, dirty, sanded")
     p.add_argument("--speed", type=float, help="initial speed, m/s")
+    p.add_argument("--rail-section", type=rail_section, action="append", metavar="START:END:RAIL",
+                   help="a stretch of other rail from START to END m along the braking path (0 = "
+                        "the head axle at the start), e.g. 8:16:wet; repeatable, up to 3, sorted "
+                        "and apart")
     p.add_argument("--torque", type=float,
                    help="braking torque command per wheel, N m (default: the paper's 1147)")
     p.add_argument("--magnet", choices=["on", "off"],
@@ -29,10 +34,29 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def rail_section(text: str) -> dict[str, object]:
+    """One ``--rail-section START:END:RAIL`` as a scenario's rail-section dict (the scenario
+    checks the numbers, the order and the overlaps)."""
+    parts = text.split(":")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(
+            f"expected START:END:RAIL (metres, metres, one of {sorted(RAIL_CONDITIONS)}), "
+            f"e.g. 8:16:wet; got {text!r}")
+    try:
+        start, end = float(parts[0]), float(parts[1])
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"START and END must be numbers of metres in START:END:RAIL, got {text!r}") from None
+    if parts[2] not in RAIL_CONDITIONS:
+        raise argparse.ArgumentTypeError(
+            f"unknown rail condition {parts[2]!r} in {text!r}; known: {sorted(RAIL_CONDITIONS)}")
+    return {"start_m": start, "end_m": end, "rail": parts[2]}
+
+
 def run(args: argparse.Namespace) -> int:
     overrides = {k: v for k, v in {
         "mass_t": args.mass, "slope_permille": args.slope, "rail": args.rail,
-        "speed_m_s": args.speed,
+        "speed_m_s": args.speed, "rail_sections": args.rail_section,
         "load_transfer": None if args.load_transfer is None else args.load_transfer == "on",
     }.items() if v is not None}
     sc = make_scenario(args.scenario, **overrides)

@@ -87,7 +87,8 @@ def _mass_task(task: dict[str, Any]) -> dict[str, Any]:
 
 def mass_tasks(policies: Sequence[str], slopes: Sequence[float], rail: str = "dirty",
                speed_m_s: float = 3.0, devices: Sequence[bool | None] = (None,),
-               rel_tol: float | None = None) -> list[dict[str, Any]]:
+               rel_tol: float | None = None, thrust_angle_deg: float = 45.0,
+               load_transfer: bool = True) -> list[dict[str, Any]]:
     """The task list: every (policy, device, slope); device None = the policy's default.
     Fixed-torque variants get one task (their device follows ``+magnet``)."""
     from agents.loading import parse_spec
@@ -107,7 +108,8 @@ def mass_tasks(policies: Sequence[str], slopes: Sequence[float], rail: str = "di
         for dev in ((None,) if fixed else devices):
             for s in slopes:
                 tasks.append(dict(slope_permille=float(s), rail=rail, speed_m_s=float(speed_m_s),
-                                  policy=pol, device=dev,
+                                  policy=pol, device=dev, thrust_angle_deg=thrust_angle_deg,
+                                  load_transfer=load_transfer,
                                   rel_tol=DEFAULT_REL_TOL if rel_tol is None else rel_tol))
     return tasks
 
@@ -115,7 +117,9 @@ def mass_tasks(policies: Sequence[str], slopes: Sequence[float], rail: str = "di
 def mass_sweep(policies: Sequence[str], slopes: Sequence[float], rail: str = "dirty",
                speed_m_s: float = 3.0, devices: Sequence[bool | None] = (None,), *,
                workers: int | None = None, backend: str = "process", ray_address: str | None = None,
-               rel_tol: float | None = None) -> list[dict[str, Any]]:
+               rel_tol: float | None = None, thrust_angle_deg: float = 45.0,
+               load_transfer: bool = True) -> list[dict[str, Any]]:
     """`allowable_mass` for every (policy, device, slope), as `MassResult.as_dict()` rows."""
-    tasks = mass_tasks(policies, slopes, rail, speed_m_s, devices, rel_tol)
+    tasks = mass_tasks(policies, slopes, rail, speed_m_s, devices, rel_tol, thrust_angle_deg,
+                       load_transfer)
     return parallel_map(_mass_task, tasks, workers=workers, backend=backend, ray_address=ray_address)

@@ -213,9 +213,11 @@ def _now() -> str:
 # ---------------------------------------------------------------------------
 # vector envs
 # ---------------------------------------------------------------------------
-def make_vec(n_envs: int, scenario: Any, seed: int, env_kwargs: Mapping[str, Any]) -> Any:
+def make_vec(n_envs: int, scenario: Any, seed: int, env_kwargs: Mapping[str, Any],
+             controller: str = "direct") -> Any:
     """An SB3 VecEnv of `n_envs` trains: the native batched env through its SB3 adapter
-    when `envs.sb3_vec` provides one, else a DummyVecEnv of single envs."""
+    when `envs.sb3_vec` provides one, else a DummyVecEnv of single envs; with the
+    ``slip-setpoint`` controller its actions are slip targets (`agents.learned`)."""
     try:
         from envs.sb3_vec import MineTrainBrakingSB3VecEnv
     except ImportError:  # the adapter is optional: fall back to single envs
@@ -235,7 +237,18 @@ def make_vec(n_envs: int, scenario: Any, seed: int, env_kwargs: Mapping[str, Any
 
     if not _has_monitor(venv):
         venv = VecMonitor(venv)
-    return venv
+    return _wrap_controller(venv, controller)
+
+
+def _wrap_controller(venv: Any, controller: str) -> Any:
+    """The VecEnv the learner sees: the env itself, or its slip-target wrapper."""
+    if controller == "direct":
+        return venv
+    from agents.learned import CONTROLLER, SetpointVecEnv
+
+    if controller != CONTROLLER:
+        raise ValueError(f"controller must be 'direct' or {CONTROLLER!r}, got {controller!r}")
+    return SetpointVecEnv(venv)
 
 
 def _has_monitor(venv: Any) -> bool:
@@ -289,7 +302,8 @@ class ScenarioCycle:
         return _Cycle(env)
 
 
-def make_eval_vec(env_kwargs: Mapping[str, Any], scenario: Any = None) -> tuple[Any, int]:
+def make_eval_vec(env_kwargs: Mapping[str, Any], scenario: Any = None,
+                  controller: str = "direct") -> tuple[Any, int]:
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
     sets = eval_configs(scenario)
@@ -299,7 +313,7 @@ def make_eval_vec(env_kwargs: Mapping[str, Any], scenario: Any = None) -> tuple[
 
     venv = VecMonitor(DummyVecEnv([thunk(c) for c in sets]))  # wrapped like the training env
     venv.seed(12345)
-    return venv, sum(len(c) for c in sets)
+    return _wrap_controller(venv, controller), sum(len(c) for c in sets)
 
 
 # ---------------------------------------------------------------------------
@@ -429,14 +443,17 @@ def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any 
           hyperparams: Mapping[str, Any] | None = None, eval_freq: int | None = None,
           progress_bar: bool = True, verbose: int = 0, device: str = "cpu",
           overwrite: bool = False, resume: bool = False,
-          checkpoints: int | None = None) -> Path:
+          checkpoints: int | None = None, controller: str | None = None) -> Path:
     """Train `algo` into the run folder `out` and return the path of the best model (or the
     final one if no evaluation ran). `hyperparams` override the yaml's entries.
 
     `timesteps` is the run's total; on `resume` it defaults to the run's target, and
     `algo`, `scenario`, `seed` and `n_envs` must match the run's (None: the run's).
     `checkpoints`: how many at most (0: none; default `DEFAULT_CHECKPOINTS`, or the yaml's
-    checkpoint_freq). Raises `TrainingInterrupted` on Ctrl-C, after saving."""
+    checkpoint_freq). `controller`: ``direct`` (the policy commands torque and magnet)
+    or ``slip-setpoint`` (it sets the slip controller's targets, `agents.learned`; its
+    hyperparameters come from ``train/config/<algo>_setpoint.yaml``); default: the run's
+    on resume, else direct. Raises `TrainingInterrupted` on Ctrl-C, after saving."""
     if timesteps is not None and (isinstance(timesteps, bool)
                                   or not isinstance(timesteps, (int, np.integer)) or timesteps < 1):
         raise ValueError(f"timesteps must be a positive int, got {timesteps!r}")
@@ -457,7 +474,11 @@ def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any 
         algo, scenario, seed, n_envs = plan["algo"], plan["scenario"], plan["seed"], plan["n_envs"]
     algo = (algo or "ppo").lower()
     seed = int(seed or 0)
-    hp = load_hyperparams(algo)
+    if plan is not None:
+        controller = plan["meta"].get("controller", "direct")
+    controller = controller or "direct"
+    setpoint_yaml = CONFIG_DIR / f"{algo}_setpoint.yaml"
+    hp = load_hyperparams(algo, setpoint_yaml if controller != "direct" else None)
     hp.update(dict(hyperparams or {}))
     if plan is None:
         prepare_run_folder(out, overwrite=overwrite)  # refuses a used folder, or clears it
@@ -466,8 +487,13 @@ def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any 
         total = int(timesteps if timesteps is not None else float(hp.get("n_timesteps", 200_000)))
         n_envs = int(n_envs or hp.get("n_envs", 8))
         env_kwargs = dict(hp.get("env_kwargs") or {})
+        if controller != "direct":
+            from agents.learned import ENV_KWARGS
+
+            env_kwargs = {**env_kwargs, **ENV_KWARGS}
         meta: dict[str, Any] = {
             "run_id": uuid.uuid4().hex, "algo": algo, "env_id": ENV_ID, "env_kwargs": env_kwargs,
+            "observation": env_kwargs.get("observation", "full"), "controller": controller,
             "scenario": scenario, "seed": seed, "n_envs": n_envs, "timesteps": total,
             "command": _command(), "created": _now()}
     else:
@@ -494,7 +520,7 @@ def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any 
         numba.set_num_threads(min(int(hp["numba_threads"]), numba.config.NUMBA_NUM_THREADS))
     set_random_seed(seed + done)  # a resumed run does not replay its first episodes
 
-    venv = make_vec(n_envs, scenario, seed + done, env_kwargs)
+    venv = make_vec(n_envs, scenario, seed + done, env_kwargs, controller)
     norm = hp.get("normalize", True)
     norm_kw = dict(norm) if isinstance(norm, Mapping) else {"norm_obs": bool(norm),
                                                               "norm_reward": bool(norm)}
@@ -511,7 +537,7 @@ def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any 
     eval_env, n_eval = None, 0
     ef = int(eval_freq if eval_freq is not None else hp.get("eval_freq", 50_000))
     if ef > 0:
-        ev, n_eval = make_eval_vec(env_kwargs, scenario)
+        ev, n_eval = make_eval_vec(env_kwargs, scenario, controller)
         eval_env = VecNormalize(ev, training=False, norm_reward=False, gamma=gamma,
                                 norm_obs=norm_kw.get("norm_obs", True))
     if state is None:

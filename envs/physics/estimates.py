@@ -2,7 +2,9 @@
 
 :func:`estimate_stop_distance` is the env's ``info["feasible_estimate"]``: a point-mass
 braking path with the adhesion peak at the initial speed. It is an estimate, not the
-oracle run that decides feasibility in the evaluation.
+oracle run that decides feasibility in the evaluation. It reads the base rail only
+(``TrainParams.adhesion``, via ``peak_creep_force``): rail sections along the path
+(``TrainParams.rail_sections``) are ignored, so a patch's effect is left to the oracle run.
 """
 
 from __future__ import annotations

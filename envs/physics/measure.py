@@ -14,7 +14,7 @@ import numba as nb
 import numpy as np
 
 from . import model as M
-from .params import P_mu0, P_r, P_v_eps
+from .params import P_r, P_v_eps
 
 WHEELS = ("11", "12", "21", "22")  # wheel "in": axle i (1 = head end), side n (1 = left)
 SECTIONS = WHEELS  # one magnet section beside each wheel
@@ -36,10 +36,12 @@ MEASUREMENTS: tuple[tuple[str, str, str], ...] = (
     *((f"on_rail_{k}", "1", f"magnet section {k} on the rail and acting (Z, 0 or 1)")
       for k in SECTIONS),
     *((f"peak_slip_{w}", "1", f"relative slip at the adhesion peak of wheel {w} at its load "
-       f"and speed (privileged; searched only while its slip exceeds PEAK_SEARCH_SLIP, else 0)")
+       f"and speed on the rail under it (privileged; searched only while its slip exceeds "
+       f"PEAK_SEARCH_SLIP, else 0)")
       for w in WHEELS),
     ("coupler_force", "N", "force of the car string on the locomotive, compression positive"),
-    ("mu0", "1", "peak friction coefficient of the rail (privileged: not measurable)"),
+    ("mu0", "1", "peak friction coefficient of the rail under the lead wheel 11, blended at "
+     "rail-section edges (privileged: not measurable)"),
     ("power_nc", "W", "power of all non-conservative and external forces"),
 )
 #: index of each measurement in the vector
@@ -79,12 +81,12 @@ def measure(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
         out[_PEAK + k] = 0.0
         vw = s[M.NQ + M.IXW + k]
         if aux[M.A_SLIP + k] > PEAK_SEARCH_SLIP:
-            u = M.peak_creep_force(p, aux[M.A_N + k], vw, 1.0, 30)[1]
+            u = M.peak_creep_force_at(p, M.wheel_x(s, p, k), aux[M.A_N + k], vw, 1.0, 30)[1]
             out[_PEAK + k] = u / math.sqrt(vw * vw + p[P_v_eps] ** 2)
     out[_TQ] = s[M.IM]
     out[_TQ + 1] = s[M.IM + 1]
     out[_FC] = aux[M.A_FC]
-    out[_MU0] = p[P_mu0]
+    out[_MU0] = M.rail_law(p, M.wheel_x(s, p, 0))[0]
     out[_PNC] = aux[M.A_PNC]
 
 

@@ -42,6 +42,7 @@ from .params import (
     P_cos_a, P_g, P_inv_R, P_kA, P_kS, P_m_b, P_m_bz, P_m_c, P_m_loco, P_m_m, P_m_oy, P_m_oz,
     P_m_w, P_mu0, P_omega_eps, P_r, P_rate_M, P_share, P_sin_a, P_sin_s, P_t_low, P_t_raise,
     P_tau_M, P_v_eps, P_v_fric, P_w_R, P_w_v, P_w_x, P_d_ab, P_d_c, P_k_re, P_m_cl,
+    P_n_rs, P_rs_edge, P_rs1_start, RS_STRIDE,
 )
 
 # degrees of freedom
@@ -103,6 +104,49 @@ def polach(Q: float, u: float, V: float, mu0: float, A: float, B: float, kA: flo
     F = k * mu * g
     dF = k * (dmu * g + mu * dg * deps)
     return (F if u >= 0.0 else -F), dF
+
+
+@nb.njit(cache=True, error_model="numpy")
+def rail_law(p: np.ndarray, x: float) -> tuple[float, float, float, float, float, float]:
+    """Polach parameters (mu0, A, B, kA, kS, C_N13) of the rail at track position `x` (m, the
+    model's frame: the body's centre at t = 0 is 0; a wheel sits at x_in + sigma_i a_p).
+
+    Each rail section's weight is the share of the window [x - e/2, x + e/2] (e the blend
+    width RAIL_EDGE_M) that lies on it, the base rail takes the rest: a linear blend across
+    each edge, centred on it. Where the window lies wholly on a section, its own law; where
+    no section reaches into it, and without sections, the packed base law itself.
+    """
+    mu0, A, B, kA, kS, C = p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13]
+    n = int(p[P_n_rs])
+    if n == 0:
+        return mu0, A, B, kA, kS, C
+    e = p[P_rs_edge]
+    lo, hi = x - 0.5 * e, x + 0.5 * e
+    w_all = 0.0
+    bm, bA, bB, bkA, bkS, bC = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    for j in range(n):
+        o = P_rs1_start + j * RS_STRIDE
+        start, end = p[o], p[o + 1]
+        if hi > start and lo < end:
+            # 1 exactly with the whole window on the section: its own law, unrounded
+            w = 1.0 if (lo >= start and hi <= end) else (min(hi, end) - max(lo, start)) / e
+            w_all += w
+            bm += w * p[o + 2]
+            bA += w * p[o + 3]
+            bB += w * p[o + 4]
+            bkA += w * p[o + 5]
+            bkS += w * p[o + 6]
+            bC += w * p[o + 7]
+    if w_all == 0.0:
+        return mu0, A, B, kA, kS, C
+    w0 = 1.0 - w_all
+    return (w0 * mu0 + bm, w0 * A + bA, w0 * B + bB, w0 * kA + bkA, w0 * kS + bkS, w0 * C + bC)
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def wheel_x(s: np.ndarray, p: np.ndarray, k: int) -> float:
+    """Track position of wheel k (the frame of `rail_law`): x_in + sigma_i a_p, m."""
+    return s[IXW + k] + SIG_I[k] * p[P_a_p]
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -211,7 +255,9 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
         om = qd[IPW + k]
         u = vw - r * om
         V = math.sqrt(vw * vw + p[P_v_eps] ** 2)
-        F, kF = polach(N, u, V, p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13])
+        # the adhesion law of the rail under the wheel (rail sections, blended at their edges)
+        mu0, A, B, kA, kS, C_N13 = rail_law(p, q[IXW + k] + si * a_p)
+        F, kF = polach(N, u, V, mu0, A, B, kA, kS, C_N13)
         aux[A_F + k] = F
         aux[A_KF + k] = kF
         aux[A_SLIP + k] = u / V
@@ -420,10 +466,10 @@ def rhs(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray) -> np.n
 
 
 @nb.njit(cache=True, error_model="numpy")
-def peak_creep_force(p: np.ndarray, Q: float, v: float, slip_cap: float = 1.0,
-                     iters: int = 80) -> tuple[float, float]:
-    """The adhesion limit of one wheel: the largest creep force (N) at load Q and speed v over
-    relative slips up to `slip_cap`, and the slip velocity (m/s) where it occurs.
+def peak_of_law(Q: float, v: float, v_eps: float, mu0: float, A: float, B: float, kA: float,
+                kS: float, C_N13: float, slip_cap: float, iters: int) -> tuple[float, float]:
+    """The largest Polach creep force (N) at load Q and speed v over relative slips up to
+    `slip_cap`, and the slip velocity (m/s) where it occurs, for one law.
 
     Golden-section search on u in (0, slip_cap V], V = sqrt(v^2 + v_eps^2): at a fixed speed
     Polach's force rises with the slip to one peak and then falls, so the search is exact
@@ -431,28 +477,49 @@ def peak_creep_force(p: np.ndarray, Q: float, v: float, slip_cap: float = 1.0,
     """
     if Q <= 0.0:
         return 0.0, 0.0
-    V = math.sqrt(v * v + p[P_v_eps] ** 2)
+    V = math.sqrt(v * v + v_eps ** 2)
     lo, hi = 0.0, slip_cap * V
     gr = 0.6180339887498949
     a = hi - gr * (hi - lo)
     b = lo + gr * (hi - lo)
-    fa = polach(Q, a, V, p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13])[0]
-    fb = polach(Q, b, V, p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13])[0]
+    fa = polach(Q, a, V, mu0, A, B, kA, kS, C_N13)[0]
+    fb = polach(Q, b, V, mu0, A, B, kA, kS, C_N13)[0]
     for _ in range(iters):
         if fa > fb:
             hi, b, fb = b, a, fa
             a = hi - gr * (hi - lo)
-            fa = polach(Q, a, V, p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13])[0]
+            fa = polach(Q, a, V, mu0, A, B, kA, kS, C_N13)[0]
         else:
             lo, a, fa = a, b, fb
             b = lo + gr * (hi - lo)
-            fb = polach(Q, b, V, p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13])[0]
+            fb = polach(Q, b, V, mu0, A, B, kA, kS, C_N13)[0]
     u = 0.5 * (lo + hi)
-    return polach(Q, u, V, p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS], p[P_C_N13])[0], u
+    return polach(Q, u, V, mu0, A, B, kA, kS, C_N13)[0], u
+
+
+@nb.njit(cache=True, error_model="numpy")
+def peak_creep_force(p: np.ndarray, Q: float, v: float, slip_cap: float = 1.0,
+                     iters: int = 80) -> tuple[float, float]:
+    """The adhesion limit of one wheel on the base rail (`TrainParams.adhesion`, outside
+    every rail section): the largest creep force (N) at load Q and speed v over relative
+    slips up to `slip_cap`, and the slip velocity (m/s) where it occurs (`peak_of_law`).
+    A wheel on the track: :func:`peak_creep_force_at`."""
+    return peak_of_law(Q, v, p[P_v_eps], p[P_mu0], p[P_A], p[P_B], p[P_kA], p[P_kS],
+                       p[P_C_N13], slip_cap, iters)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def peak_creep_force_at(p: np.ndarray, x: float, Q: float, v: float, slip_cap: float = 1.0,
+                        iters: int = 80) -> tuple[float, float]:
+    """:func:`peak_creep_force` for a wheel at track position `x` (:func:`wheel_x`): the law
+    of the rail under it (:func:`rail_law`)."""
+    mu0, A, B, kA, kS, C_N13 = rail_law(p, x)
+    return peak_of_law(Q, v, p[P_v_eps], mu0, A, B, kA, kS, C_N13, slip_cap, iters)
 
 
 @nb.njit(cache=True, error_model="numpy")
 def safe_torque(p: np.ndarray, Q: float, v: float) -> float:
-    """Quasi-static largest braking torque per wheel without lock-up (N m): the torque that
-    the adhesion peak balances, less the rolling-resistance moment, r (F_peak - w_x Q)."""
+    """Quasi-static largest braking torque per wheel without lock-up on the base rail (N m):
+    the torque that the adhesion peak balances, less the rolling-resistance moment,
+    r (F_peak - w_x Q)."""
     return p[P_r] * (peak_creep_force(p, Q, v)[0] - p[P_w_x] * Q)

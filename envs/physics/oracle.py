@@ -1,11 +1,11 @@
 """The oracle's braking law on the raw state, and the oracle's run on the bare kernel.
 
-The oracle knows the true adhesion law and the true wheel loads: on each axle it commands
-the torque that holds the weaker wheel at the peak of its creep curve (slip capped at
-`slip_cap`). `agents.baselines.Oracle` drives the env with :func:`oracle_command`;
-:func:`oracle_run` runs it without the env (feasibility of a scenario). The domain
-thresholds: :func:`oracle_run` reports the distance, the largest slip and whether a wheel
-locked by the rule of ``envs.rules``; the caller judges the 40 m path.
+The oracle knows the true adhesion law (of the rail under each wheel) and the true wheel
+loads: on each axle it commands the torque that holds the weaker wheel at the peak of its
+creep curve (slip capped at `slip_cap`). `agents.baselines.Oracle` drives the env with
+:func:`oracle_command`; :func:`oracle_run` runs it without the env (feasibility of a
+scenario). The domain thresholds: :func:`oracle_run` reports the distance, the largest slip
+and whether a wheel locked by the rule of ``envs.rules``; the caller judges the 40 m path.
 """
 
 from __future__ import annotations
@@ -30,9 +30,10 @@ def oracle_torque(s: np.ndarray, p: np.ndarray, slip_cap: float, margin: float,
                   out: np.ndarray) -> None:
     """Per-axle torque (N m per wheel) that holds the weaker wheel of each axle at its peak.
 
-    Each wheel's peak creep force at its true load and speed, minus the rolling-resistance
-    moment that already brakes it, plus the torque that decelerates the axle's rotating
-    inertia with the body; `margin` (< 1) keeps the wheel on the stable side of the peak.
+    Each wheel's peak creep force at its true load and speed, on the rail under it (the law
+    at its position, `envs.physics.model.rail_law`), minus the rolling-resistance moment
+    that already brakes it, plus the torque that decelerates the axle's rotating inertia
+    with the body; `margin` (< 1) keeps the wheel on the stable side of the peak.
     """
     acc = np.empty(M.NQ)
     act = np.empty(6)
@@ -51,7 +52,7 @@ def oracle_torque(s: np.ndarray, p: np.ndarray, slip_cap: float, margin: float,
             k = 2 * i + n
             vw = s[M.NQ + M.IXW + k]
             N = aux[M.A_N + k]
-            Fp = M.peak_creep_force(p, N, vw, slip_cap)[0]
+            Fp = M.peak_creep_force_at(p, M.wheel_x(s, p, k), N, vw, slip_cap)[0]
             Tk = margin * r * Fp - r * p[P_w_x] * max(N, 0.0)
             if Tk < best:
                 best = Tk
@@ -83,9 +84,8 @@ class OracleRun:
 def oracle_run(params: TrainParams, speed_m_s: float, device: bool, *, dt_s: float,
                t_end_s: float, x_max_m: float, check_s: float, slip_cap: float, margin: float,
                max_torque_nm: float) -> OracleRun:
-    """The oracle with one torque for both axles (the weaker axle's), magnet down if the
-    device is fitted, re-commanded every `dt_s` (the env's control step); slip checked every
-    `check_s`. Ends at the stop, at `t_end_s`, or past `x_max_m` at a control step."""
+    """The oracle, one torque per axle, magnet down if the device is fitted, re-commanded
+    every `dt_s` (the env's control step); slip checked every `check_s`. Ends at the stop, at `t_end_s`, or past `x_max_m` at a control step."""
     p = pack(params)
     h = float(params.numerics.dt_s)
     n = max(1, int(round(check_s / h)))
@@ -96,7 +96,7 @@ def oracle_run(params: TrainParams, speed_m_s: float, device: bool, *, dt_s: flo
     m = np.empty(NM)
     t, max_slip, locked = 0.0, 0.0, False
     while t < t_end_s - 1e-9:
-        tq = np.full(2, oracle_command(s, p, slip_cap, margin, max_torque_nm).min())
+        tq = oracle_command(s, p, slip_cap, margin, max_torque_nm)
         for _ in range(n_sub):
             taken = advance(s, tq, mag, p, h, n, work, peak)
             t += taken

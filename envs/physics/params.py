@@ -154,6 +154,30 @@ RAIL_CONDITIONS: dict[str, Adhesion] = {
 
 
 @dataclass(frozen=True)
+class RailSection:
+    """A stretch of rail with its own adhesion law (a wet or dirty patch) along the braking path.
+
+    Positions are metres from where braking starts: 0 = the head axle's position at t = 0.
+    A wheel uses this law while it is between `start_m` and `end_m`; outside every section
+    the rail's `TrainParams.adhesion` applies. Across each edge the Polach parameters blend
+    linearly over `RAIL_EDGE_M` (docs/model.md).
+    """
+
+    start_m: float  #: where the section begins, m along the braking path (>= 0)
+    end_m: float  #: where it ends, m (> start_m)
+    adhesion: Adhesion = field(default_factory=Adhesion)  #: the section's Polach law
+
+
+#: at most this many rail sections (the packed array has a slot group for each)
+MAX_RAIL_SECTIONS = 3
+#: width of the linear blend of the Polach parameters across a section's edge, m. A patch
+#: edge is not razor sharp, and a jump of the creep force in the wheel's position would stall
+#: the reference integrator's step control and kick the fast kernel's implicit update: 0.2 m
+#: is ~33 steps of 2 ms at 3 m/s, and short against any patch worth modelling
+RAIL_EDGE_M = 0.2
+
+
+@dataclass(frozen=True)
 class Actuators:
     """Brake and magnet actuators between a command and the wheels."""
 
@@ -185,6 +209,9 @@ class TrainParams:
     adhesion: Adhesion = field(default_factory=Adhesion)
     actuators: Actuators = field(default_factory=Actuators)
     numerics: Numerics = field(default_factory=Numerics)
+    #: stretches of rail with their own law, sorted and apart (at most MAX_RAIL_SECTIONS);
+    #: () = the whole path on `adhesion`. Set with dataclasses.replace, not `replace()`
+    rail_sections: tuple[RailSection, ...] = ()
 
     def replace(self, **groups: dict[str, Any]) -> "TrainParams":
         """Copy with some fields of some groups changed: ``p.replace(track={"slope_permille": 10})``."""
@@ -192,6 +219,9 @@ class TrainParams:
         for name, changes in groups.items():
             if name not in {f.name for f in fields(self)}:
                 raise ValueError(f"unknown parameter group {name!r}")
+            if name == "rail_sections":
+                raise ValueError("rail_sections is a tuple of RailSection, not a parameter "
+                                 "group: use dataclasses.replace(p, rail_sections=(...))")
             sub = getattr(self, name)
             known = {f.name for f in fields(sub)}
             bad = set(changes) - known
@@ -281,7 +311,38 @@ P_d_ab = 66
 P_d_c = 67
 P_k_re = 68
 P_m_cl = 69
-NP = 70
+# rail sections (TrainParams.rail_sections), appended: their count, the blend width, then per
+# section (in order) its start and end in the model's track frame (origin: the body's centre
+# at t = 0, so the braking path's 0 plus a_p) and its Polach parameters; unused groups are 0
+P_n_rs = 70
+P_rs_edge = 71
+P_rs1_start = 72
+P_rs1_end = 73
+P_rs1_mu0 = 74
+P_rs1_A = 75
+P_rs1_B = 76
+P_rs1_kA = 77
+P_rs1_kS = 78
+P_rs1_C_N13 = 79
+P_rs2_start = 80
+P_rs2_end = 81
+P_rs2_mu0 = 82
+P_rs2_A = 83
+P_rs2_B = 84
+P_rs2_kA = 85
+P_rs2_kS = 86
+P_rs2_C_N13 = 87
+P_rs3_start = 88
+P_rs3_end = 89
+P_rs3_mu0 = 90
+P_rs3_A = 91
+P_rs3_B = 92
+P_rs3_kA = 93
+P_rs3_kS = 94
+P_rs3_C_N13 = 95
+NP = 96
+#: slots from one section's group to the next (section j starts at P_rs1_start + j RS_STRIDE)
+RS_STRIDE = P_rs2_start - P_rs1_start
 _NAMES = (
     "g", "sin_a", "cos_a", "sin_s", "inv_R", "w_R", "r", "m_w", "m_b", "m_bz", "a_p", "b_p",
     "I_x", "I_y", "I_z", "I_w1", "I_w2", "I_g", "c_phi1", "c_phi2", "b_phi1", "b_phi2", "c_z",
@@ -290,9 +351,15 @@ _NAMES = (
     "b_c", "c_cz", "b_cz", "c_cy", "b_cy", "mu0", "A", "B", "kA", "kS", "C_N13", "tau_M",
     "rate_M", "M_max", "share", "omega_eps", "v_eps", "v_fric", "v_stop", "m_loco",
     "d_ab", "d_c", "k_re", "m_cl",
+    "n_rs", "rs_edge",
+    "rs1_start", "rs1_end", "rs1_mu0", "rs1_A", "rs1_B", "rs1_kA", "rs1_kS", "rs1_C_N13",
+    "rs2_start", "rs2_end", "rs2_mu0", "rs2_A", "rs2_B", "rs2_kA", "rs2_kS", "rs2_C_N13",
+    "rs3_start", "rs3_end", "rs3_mu0", "rs3_A", "rs3_B", "rs3_kA", "rs3_kS", "rs3_C_N13",
 )
 P = {name: i for i, name in enumerate(_NAMES)}
 assert all(globals()[f"P_{n}"] == i for n, i in P.items()) and len(P) == NP
+assert P_rs3_start == P_rs1_start + 2 * RS_STRIDE
+assert NP == P_rs1_start + MAX_RAIL_SECTIONS * RS_STRIDE
 
 
 def curve_resistance(track: Track) -> float:
@@ -354,7 +421,18 @@ def pack(p: TrainParams) -> np.ndarray:
         v_eps=nu.v_eps_m_s, v_fric=nu.v_fric_m_s, v_stop=nu.v_stop_m_s, m_loco=m_loco,
         d_ab=tf * (lo.cg_height_m - lo.wheel_radius_m), d_c=tf * (lo.cg_height_m - lo.coupler_height_m),
         k_re=tf, m_cl=m_cl,
+        n_rs=float(len(p.rail_sections)), rs_edge=RAIL_EDGE_M,
     )
+    for j in range(MAX_RAIL_SECTIONS):  # the track frame: the path's 0 is the head axle at a_p
+        keys = [f"rs{j + 1}_{k}" for k in ("start", "end", "mu0", "A", "B", "kA", "kS", "C_N13")]
+        if j < len(p.rail_sections):
+            sec = p.rail_sections[j]
+            sa = sec.adhesion
+            vals = [sec.start_m + lo.half_wheelbase_m, sec.end_m + lo.half_wheelbase_m,
+                    sa.mu0, sa.A, sa.B, sa.kA, sa.kS, creep_coefficient(sa, lo.wheel_radius_m)]
+        else:
+            vals = [0.0] * len(keys)
+        v.update(zip(keys, vals))
     arr = np.empty(NP)
     for name, i in P.items():
         arr[i] = v[name]
@@ -407,6 +485,9 @@ def validate(p: TrainParams) -> None:
         "loco.rolling_resistance": (0.0, 0.1, False),
     }
     for group in fields(p):
+        if group.name == "rail_sections":
+            check_rail_sections(p.rail_sections)
+            continue
         sub = getattr(p, group.name)
         for f in fields(sub):
             value = getattr(sub, f.name)
@@ -431,3 +512,37 @@ def validate(p: TrainParams) -> None:
                     _check(group.name, f.name, item, lo=0.0, strict_lo=False)
                 else:
                     _check(group.name, f.name, item, lo=0.0)
+
+
+def check_rail_sections(sections: Any, name: str = "rail_sections") -> None:
+    """Raise ValueError/TypeError naming `name` unless `sections` is a tuple of at most
+    MAX_RAIL_SECTIONS RailSection, each with finite 0 <= start_m < end_m, sorted by start_m,
+    none overlapping the next (end_m <= its start_m), each law valid as `adhesion` is."""
+    if not isinstance(sections, tuple):
+        raise TypeError(f"{name} must be a tuple of RailSection, got {sections!r}")
+    if len(sections) > MAX_RAIL_SECTIONS:
+        raise ValueError(f"{name} has {len(sections)} sections; at most {MAX_RAIL_SECTIONS} "
+                         f"are allowed")
+    for i, sec in enumerate(sections):
+        if not isinstance(sec, RailSection):
+            raise TypeError(f"{name}[{i}] must be a RailSection, got {sec!r}")
+        a = check_number(f"{name}[{i}].start_m", sec.start_m, 0.0)
+        b = check_number(f"{name}[{i}].end_m", sec.end_m, 0.0)
+        if not a < b:
+            raise ValueError(f"{name}[{i}] must have start_m < end_m, got start_m={sec.start_m!r}, "
+                             f"end_m={sec.end_m!r}")
+        if i > 0:
+            prev = sections[i - 1]
+            if a < prev.start_m:
+                raise ValueError(f"{name} must be sorted by start_m: section {i} starts at "
+                                 f"{a!r} m, before section {i - 1} (at {prev.start_m!r} m)")
+            if a < prev.end_m:
+                raise ValueError(f"{name}: sections {i - 1} ({prev.start_m!r}-{prev.end_m!r} m) "
+                                 f"and {i} ({a!r}-{b!r} m) overlap; each must end at or before "
+                                 f"the next one's start_m")
+        if not isinstance(sec.adhesion, Adhesion):
+            raise TypeError(f"{name}[{i}].adhesion must be an Adhesion, got {sec.adhesion!r}")
+        try:
+            validate(TrainParams(adhesion=sec.adhesion))
+        except (TypeError, ValueError) as e:
+            raise type(e)(f"{name}[{i}].{e}") from None

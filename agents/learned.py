@@ -1,0 +1,185 @@
+"""The learned braking controller: a policy that sets the slip targets of the slip controller.
+
+A fixed-target wheel-slide protection brakes well where its target lies near the rail's
+adhesion peak and poorly elsewhere (a wet rail peaks at 5-10 times the slip of a dry one).
+The learned controller keeps the classical inner loop, :class:`agents.baselines.SlipController`
+on the measured slips, and learns the outer loop: every control step it chooses the slip
+target of each axle from a short history of what the locomotive measures (the `sensors`
+observation and the slips estimated from it), so it can read the adhesion from how the
+train answers. The magnet follows the slip controller's rule.
+
+:class:`SetpointCore` is that fixed part for N trains (history, targets, inner loop). The
+training wraps the env with it (:class:`SetpointVecEnv`, an SB3 ``VecEnvWrapper``); the
+shipped model runs through the same core (:class:`LearnedSlipPolicy`), so training and
+deployment compute the same features and actions.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+import numpy as np
+from gymnasium import spaces
+
+from envs.observation import SENSOR_OBS_NAMES
+
+from .baselines import ObsDecoder, SlipController
+
+#: the kind recorded in a model's meta (``controller``)
+CONTROLLER = "slip-setpoint"
+#: the learned slip targets lie in this range, log-uniformly over the action -1..1
+TARGET_RANGE = (0.005, 0.35)
+#: control steps of history the policy sees (the current one included)
+STACK = 4
+#: the env settings the controller needs: what a locomotive measures, a torque per axle
+ENV_KWARGS = {"observation": "sensors", "per_axle": True}
+
+
+def targets_from_action(a: np.ndarray) -> np.ndarray:
+    """Per-axle slip targets from actions in [-1, 1] (clipped), log-uniform in TARGET_RANGE."""
+    lo, hi = (math.log(v) for v in TARGET_RANGE)
+    u = (np.clip(np.asarray(a, dtype=float), -1.0, 1.0) + 1.0) * 0.5
+    return np.exp(lo + u * (hi - lo))
+
+
+class SetpointCore:
+    """History, features and inner loop of the learned controller, for `n` trains."""
+
+    def __init__(self, n: int, obs_names: tuple[str, ...] = SENSOR_OBS_NAMES,
+                 stack: int = STACK, slip_kwargs: Mapping[str, Any] | None = None) -> None:
+        if tuple(obs_names) != tuple(SENSOR_OBS_NAMES):
+            raise ValueError(f"the learned controller reads the 'sensors' observation "
+                             f"{list(SENSOR_OBS_NAMES)}, got {list(obs_names)}")
+        self.n, self.stack = int(n), int(stack)
+        self.slip = SlipController(**dict(slip_kwargs or {}), action_dim=3)
+        self.slip._dec = ObsDecoder(tuple(obs_names))
+        self.n_feat = len(obs_names) + 4
+        self.hist = np.zeros((self.n, self.stack, self.n_feat), dtype=np.float32)
+
+    @property
+    def observation_space(self) -> spaces.Box:
+        return spaces.Box(-np.inf, np.inf, (self.stack * self.n_feat,), np.float32)
+
+    @property
+    def action_space(self) -> spaces.Box:
+        return spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+    def feature(self, obs: np.ndarray) -> np.ndarray:
+        """One step's features: the observation and the estimated slip of each wheel."""
+        slip = self.slip.sensed(obs)["slip"]
+        return np.concatenate([obs, np.clip(slip, -2.0, 2.0)], axis=1).astype(np.float32)
+
+    def observe(self, obs: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        """Push this step's features; rows that start an episode fill their history with
+        them. Returns the stacked features (n, stack * n_feat), oldest first."""
+        f = self.feature(obs)
+        self.hist[:, :-1] = self.hist[:, 1:]
+        self.hist[:, -1] = f
+        st = np.asarray(starts, dtype=bool)
+        self.hist[st] = f[st][:, None, :]
+        return self.hist.reshape(self.n, -1).copy()
+
+    def peek(self, b: int, obs: np.ndarray) -> np.ndarray:
+        """Row `b`'s stacked features with `obs` pushed, leaving the history unchanged (the
+        terminal observation of an episode that ended)."""
+        h = np.concatenate([self.hist[b, 1:], self.feature(obs[None])], axis=0)
+        return h.reshape(-1)
+
+    def act(self, obs: np.ndarray, action: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        """Env actions (n, 3): the slip controller driving each axle to its learned target."""
+        return self.slip.act_batch(np.asarray(obs, dtype=np.float32), np.asarray(starts, bool),
+                                   targets_from_action(action))
+
+
+try:
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+except ImportError:  # the rl extra is not installed: the controller cannot be trained here
+    VecEnvWrapper = object  # type: ignore[misc,assignment]
+
+
+class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
+    """An SB3 VecEnv whose actions are per-axle slip targets (see the module doc).
+
+    Wraps a VecEnv of MineTrainBraking-v0 with ``observation="sensors"`` and
+    ``per_axle=True`` (:data:`ENV_KWARGS`); observations are the stacked features."""
+
+    def __init__(self, venv: Any, stack: int = STACK) -> None:
+        self.core = SetpointCore(venv.num_envs, stack=stack)
+        super().__init__(venv, observation_space=self.core.observation_space,
+                         action_space=self.core.action_space)
+        self._obs: np.ndarray | None = None
+        self._starts = np.ones(venv.num_envs, dtype=bool)
+
+    def reset(self) -> np.ndarray:
+        obs = self.venv.reset()
+        self._obs, self._starts = obs, np.ones(self.num_envs, dtype=bool)
+        return self.core.observe(obs, self._starts)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        env_actions = self.core.act(self._obs, actions, self._starts)
+        self._starts = np.zeros(self.num_envs, dtype=bool)
+        self.venv.step_async(env_actions)
+
+    def step_wait(self) -> Any:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for b in np.flatnonzero(dones):
+            term = infos[b].get("terminal_observation")
+            if term is not None:
+                infos[b]["terminal_observation"] = self.core.peek(int(b), np.asarray(term))
+        self._obs, self._starts = obs, np.asarray(dones, dtype=bool).copy()
+        return self.core.observe(obs, self._starts), rewards, dones, infos
+
+
+class LearnedSlipPolicy:
+    """The shipped learned controller behind `predict` (on the `sensors`, per-axle env).
+
+    Holds per-row history; call with ``episode_start`` (or :meth:`reset`) at new episodes.
+    """
+
+    privileged = False
+    env_kwargs = dict(ENV_KWARGS)
+
+    def __init__(self, sb3: Any, stack: int = STACK) -> None:
+        self.sb3, self.stack = sb3, int(stack)
+        self.name = sb3.name
+        self.meta = sb3.meta
+        self._core: SetpointCore | None = None
+
+    def reset(self) -> None:
+        self._core = None
+
+    def bind(self, env: Any) -> "LearnedSlipPolicy":
+        """Check that `env` shows the observation the model was trained on."""
+        from .baselines import env_obs_names
+
+        names = env_obs_names(env)
+        if names is not None and names != tuple(SENSOR_OBS_NAMES):
+            raise ValueError(f"{self.name} was trained on the 'sensors' observation; this env "
+                             f"shows {list(names)} (make it with observation='sensors')")
+        return self
+
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        obs = np.asarray(observation, dtype=np.float32)
+        if not np.all(np.isfinite(obs)):
+            raise ValueError("observation contains NaN or inf")
+        single = obs.ndim == 1
+        batch = obs[None] if single else obs
+        n = batch.shape[0]
+        fresh = self._core is None or self._core.n != n
+        if fresh:
+            self._core = SetpointCore(n, stack=self.stack)
+        if fresh:
+            starts = np.ones(n, dtype=bool)
+        elif episode_start is None:
+            starts = np.zeros(n, dtype=bool)
+        else:
+            starts = np.broadcast_to(np.asarray(episode_start, dtype=bool), (n,)).copy()
+        feats = self._core.observe(batch, starts)
+        a, _ = self.sb3.model.predict(self.sb3.normalize(feats), deterministic=deterministic)
+        act = self._core.act(batch, np.asarray(a).reshape(n, -1), starts)
+        return (act[0] if single else act), state
+
+    def __repr__(self) -> str:
+        return f"<LearnedSlipPolicy {self.name}>"

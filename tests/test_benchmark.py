@@ -1,0 +1,258 @@
+"""The benchmark (issue 11, item 1): distinct held-out cases, a seed space apart from
+training, a report consistent with its episodes, one-line errors for bad options."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gymnasium.utils import seeding
+
+from envs.config import DEFAULT_RANDOMIZATION, sample_config
+from envs.physics.params import RAIL_CONDITIONS
+from envs.scenarios import RAILS
+from train import benchmark as B
+
+REPO = Path(__file__).resolve().parents[1]
+AVAILABLE = [s for s in B.SUITES if B.missing_feature(s) is None]
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])
+    return env
+
+
+def cli(*args: object, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "train.cli", "benchmark", *map(str, args)],
+                          cwd=cwd, env=_env(), capture_output=True, text=True, timeout=300)
+
+
+def _triple(cfg: dict) -> tuple[float, float, float]:
+    return (cfg["mass_t"], cfg["slope_permille"], cfg["speed_m_s"])
+
+
+def _needs(suite: str):
+    return pytest.mark.skipif(B.missing_feature(suite) is not None,
+                              reason=f"suite {suite!r} needs {B.missing_feature(suite)}")
+
+
+# ---------------------------------------------------------------------------
+# cases
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("suite", AVAILABLE)
+def test_cases_of_a_suite_are_distinct(suite):
+    cases = B.make_cases(suite, 100)
+    assert len(cases) == 100 and [c.index for c in cases] == list(range(100))
+    assert len({c.key() for c in cases}) == 100
+    assert len({c.id for c in cases}) == 100
+    assert len({c.seed for c in cases}) == 100
+
+
+def test_suites_differ():
+    draws = {s: B.make_cases(s, 100) for s in AVAILABLE}
+    keys = {s: {c.key() for c in cs} for s, cs in draws.items()}
+    triples = {s: {_triple(c.config) for c in cs} for s, cs in draws.items()}
+    for i, a in enumerate(AVAILABLE):
+        for b in AVAILABLE[i + 1:]:
+            assert not keys[a] & keys[b], (a, b)
+            assert not triples[a] & triples[b], (a, b)  # separate streams, not one shared draw
+
+
+def test_cases_are_the_same_in_another_process():
+    code = ("import json; from train import benchmark as B; "
+            "print(json.dumps({s: [[c.key(), c.seed] for c in B.make_cases(s, 30)] "
+            f"for s in {AVAILABLE!r}}}))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=_env(),
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    here = {s: [[c.key(), c.seed] for c in B.make_cases(s, 30)] for s in AVAILABLE}
+    assert json.loads(out.stdout) == here
+    assert B.make_cases("random", 30)[7].key() == B.make_cases("random", 5 + 30)[7].key()
+
+
+def test_the_benchmark_seed_space_is_apart_from_trainings():
+    assert B.BENCHMARK_ENTROPY >= 2**20  # not a small training-like seed
+    bench = {_triple(c.config) for s in AVAILABLE for c in B.make_cases(s, 100)}
+    train = set()
+    for seed in range(100):  # the first episodes that training seeds 0-99 draw
+        rng, _ = seeding.np_random(seed)
+        for _ in range(20):
+            train.add(_triple(sample_config(rng, DEFAULT_RANDOMIZATION)))
+    from train.training import eval_configs  # the model-selection set
+
+    train |= {_triple(c) for cs in eval_configs() for c in cs}
+    assert len(train) > 2000 and not bench & train
+    for s in B.SUITES:
+        state = B.suite_seed_sequence(s).generate_state(4)
+        for seed in range(100):
+            assert not np.array_equal(state, np.random.SeedSequence(seed).generate_state(4))
+
+
+def test_the_suites_draw_what_they_say():
+    for c in B.make_cases("random", 100):
+        assert c.config["rail"] in RAILS and c.env_kwargs == {}
+        for key in ("mass_t", "slope_permille", "speed_m_s"):
+            lo, hi = DEFAULT_RANDOMIZATION[key]
+            assert lo <= c.config[key] <= hi
+    assert {c.config["device_available"] for c in B.make_cases("random", 100)} == {True, False}
+    assert not any(c.config["device_available"] for c in B.make_cases("no-device", 100))
+    named = [{k: getattr(a, k) for k in B.ADHESION_RANGES} for a in RAIL_CONDITIONS.values()]
+    for c in B.make_cases("adhesion", 100):
+        rail = c.config["rail"]
+        assert isinstance(rail, dict) and set(rail) == set(B.ADHESION_RANGES)
+        assert rail not in named
+        for k, (lo, hi) in B.ADHESION_RANGES.items():
+            assert lo <= rail[k] <= hi, (k, rail[k])
+
+
+@_needs("patch")
+def test_the_patch_suite_draws_one_patch_of_another_rail():
+    for c in B.make_cases("patch", 100):
+        (sec,) = c.config["rail_sections"]
+        assert 5.0 <= sec["start_m"] <= 25.0 and 5.0 <= sec["end_m"] - sec["start_m"] <= 20.0
+        assert sec["rail"] in RAILS and sec["rail"] != c.config["rail"]
+
+
+@_needs("sensors")
+def test_the_sensors_suite_draws_noise_and_a_bias_per_case():
+    cases = B.make_cases("sensors", 100)
+    for c in cases:
+        assert 0.002 <= c.env_kwargs["sensor_noise"] <= 0.01
+        assert -0.03 <= c.env_kwargs["speed_sensor_bias"] <= 0.03
+    assert len({c.env_kwargs["speed_sensor_bias"] for c in cases}) == 100
+
+
+def test_a_suite_the_env_cannot_run_yet_is_a_clear_error(monkeypatch):
+    """As before the env had `rail_sections` and `speed_sensor_bias`."""
+    monkeypatch.setattr(B, "DEFAULT_CONFIG", {k: v for k, v in B.DEFAULT_CONFIG.items()
+                                              if k != "rail_sections"})
+
+    @dataclass
+    class OldEnvConfig:
+        sensor_noise: float = 0.0
+
+    monkeypatch.setattr(B, "EnvConfig", OldEnvConfig)
+    for suite, field in (("patch", "rail_sections"), ("sensors", "speed_sensor_bias")):
+        with pytest.raises(ValueError, match=f"suite '{suite}' needs .*'{field}'.*--suites "
+                                             "random adhesion no-device$"):
+            B.make_cases(suite, 3)
+    with pytest.raises(ValueError, match="suite 'patch' needs"):
+        B.run_benchmark(["slip"], ["random", "patch"], cases=1, workers=1)
+    assert len(B.make_cases("random", 3)) == 3
+
+
+# ---------------------------------------------------------------------------
+# metrics
+# ---------------------------------------------------------------------------
+def _row(case, policy, feasible, success, d):
+    return {"suite": "random", "case": case, "policy": policy, "feasible": feasible,
+            "success": success, "stop_distance_m": d, "lock_time_share": 0.0,
+            "magnet_on_s": 1.0}
+
+
+def test_metrics_by_hand():
+    rows = [_row("a", "oracle", True, True, 20.0), _row("a", "p", True, True, 25.0),
+            _row("b", "oracle", True, True, 10.0), _row("b", "p", True, False, None),
+            _row("c", "oracle", False, False, None), _row("c", "p", False, True, 30.0),
+            _row("d", "oracle", True, True, 30.0), _row("d", "p", True, True, 27.0)]
+    m = B.summarize(rows)["random"]["p"]
+    assert m["feasible_cases"] == 3 and m["feasible_success_rate"] == pytest.approx(2 / 3)
+    assert m["paired_cases"] == 2  # c: the oracle failed; b: p failed
+    assert m["paired_stop_ratio"] == pytest.approx((25 / 20 - 1 + 27 / 30 - 1) / 2)
+    assert m["paired_mean_stop_m"] == 26.0 and m["reference_mean_stop_m"] == 25.0
+    lo, hi = m["paired_stop_ratio_ci"]
+    assert -0.1 <= lo < m["paired_stop_ratio"] < hi <= 0.25
+    assert B.summarize(rows)["random"]["oracle"]["paired_stop_ratio"] == 0.0
+
+
+def test_bootstrap_ci():
+    assert B.bootstrap_ci([]) is None and B.bootstrap_ci([0.0, 0.0]) == [0.0, 0.0]
+    v = np.random.default_rng(0).normal(1.0, 1.0, 400)
+    lo, hi = B.bootstrap_ci(v)
+    assert lo < v.mean() < hi and hi - lo == pytest.approx(2 * 1.96 / 20, rel=0.2)
+    assert B.bootstrap_ci(v) == [lo, hi]  # fixed seed
+
+
+def test_workers_do_not_change_the_results():
+    serial = B.run_benchmark(["slip"], AVAILABLE[:2], cases=1, workers=1)
+    parallel = B.run_benchmark(["slip"], AVAILABLE[:2], cases=1, workers=2)
+    assert serial == parallel and len(serial) == 4  # slip and the oracle on 2 cases
+
+
+# ---------------------------------------------------------------------------
+# the command
+# ---------------------------------------------------------------------------
+def test_a_tiny_run_reports_what_its_episodes_say(tmp_path):
+    suites = AVAILABLE
+    res = cli("--cases", "2", "--policy", "slip", "--policy", "oracle", "--suites", *suites,
+              "--workers", "1", "--json", "--out", tmp_path / "b", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    report = json.loads(res.stdout)
+    out = tmp_path / "b"
+    assert {p.name for p in out.iterdir()} == {"results.md", "results.csv", "results.json",
+                                                "episodes.csv", "paired_stop.png"}
+    assert json.loads((out / "results.json").read_text()) == report
+    with open(out / "episodes.csv") as fh:
+        eps = list(csv.DictReader(fh))
+    assert len(eps) == len(suites) * 2 * 2 and len({e["case"] for e in eps}) == len(suites) * 2
+    for case in {e["case"] for e in eps}:  # feasibility is one value per case
+        assert len({e["feasible"] for e in eps if e["case"] == case}) == 1
+    ref = {e["case"]: e for e in eps if e["policy"] == "oracle"}
+    for s in suites:
+        for pol in ("slip", "oracle"):
+            m = report["results"][s][pol]
+            mine = [e for e in eps if e["suite"] == s and e["policy"] == pol]
+            feas = [e["success"] == "True" for e in mine if e["feasible"] == "True"]
+            assert m["cases"] == 2 and m["feasible_cases"] == len(feas)
+            assert m["feasible_success_rate"] == (sum(feas) / len(feas) if feas else None)
+            both = [(float(e["stop_distance_m"]), float(ref[e["case"]]["stop_distance_m"]))
+                    for e in mine if e["success"] == "True" and ref[e["case"]]["success"] == "True"]
+            assert m["paired_cases"] == len(both)
+            if both:
+                assert m["paired_stop_ratio"] == pytest.approx(
+                    np.mean([d / r - 1 for d, r in both]), rel=1e-12)
+            assert m["magnet_on_s"] == pytest.approx(np.mean([float(e["magnet_on_s"])
+                                                              for e in mine]))
+        oracle = report["results"][s]["oracle"]
+        if oracle["paired_cases"]:
+            assert oracle["paired_stop_ratio"] == 0.0
+            assert oracle["paired_stop_ratio_ci"] == [0.0, 0.0]
+    assert "| random | slip | 2 |" in (out / "results.md").read_text()
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--suites", "bogus"], "unknown suite 'bogus'"),
+    (["--suites", "random,nope"], "unknown suite 'nope'"),
+    (["--cases", "0"], "--cases: must be >= 1, got 0"),
+    (["--cases", "-3"], "--cases: must be >= 1, got -3"),
+    (["--cases", "many"], "--cases: expected an integer"),
+    (["--policy", "nope"], "unknown policy 'nope'"),
+    (["--policy", "fixed:99999"], "bad policy spec 'fixed:99999'"),
+    (["--policy", "slip", "--policy", "slip"], "'slip' is given twice"),
+], ids=["suite", "suite-comma", "cases-0", "cases-neg", "cases-text", "policy", "policy-fixed",
+        "policy-twice"])
+def test_bad_options_are_one_line_errors(args, needle, tmp_path):
+    res = cli(*args, "--out", tmp_path / "b", cwd=tmp_path)
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
+    assert lines[0].startswith("minebrake benchmark: error:") and needle in lines[0], lines[0]
+    assert not (tmp_path / "b").exists()
+
+
+def test_an_unusable_out_fails_before_any_work(tmp_path):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    res = cli("--cases", "1", "--suites", "random", "--policy", "slip", "--out", a_file / "sub",
+              cwd=tmp_path)
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert res.returncode == 2 and len(lines) == 1 and "--out" in lines[0], res.stderr
+    assert "suite(s) x" not in res.stderr  # it failed before the run began

@@ -1,0 +1,140 @@
+"""The learned slip-target controller (issue 11): one core for training and deployment, the
+observation contract of saved models, and multi-seed training."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.learned import (ENV_KWARGS, STACK, TARGET_RANGE, SetpointCore, SetpointVecEnv,
+                            targets_from_action)
+from agents.loading import load_policy
+from envs.sb3_vec import MineTrainBrakingSB3VecEnv
+from train.evaluation import make_env, run_episode
+from train.training import train
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_targets_span_the_range_log_uniformly():
+    t = targets_from_action(np.array([-1.0, 0.0, 1.0, 5.0]))
+    assert t[0] == pytest.approx(TARGET_RANGE[0]) and t[2] == pytest.approx(TARGET_RANGE[1])
+    assert t[1] == pytest.approx(np.sqrt(TARGET_RANGE[0] * TARGET_RANGE[1]))
+    assert t[3] == pytest.approx(TARGET_RANGE[1])  # clipped
+
+
+def test_the_core_stacks_history_and_restarts_it_at_a_new_episode():
+    core = SetpointCore(2)
+    rng = np.random.default_rng(0)
+    o1, o2 = rng.uniform(0, 1, (2, 2, 16)).astype(np.float32)
+    s1 = core.observe(o1, np.array([True, True]))
+    assert s1.shape == (2, STACK * core.n_feat)
+    assert np.allclose(s1[0, :core.n_feat], s1[0, -core.n_feat:])  # filled with the first step
+    s2 = core.observe(o2, np.array([False, True]))
+    assert np.allclose(s2[0, -2 * core.n_feat:-core.n_feat], s1[0, -core.n_feat:])  # shifted
+    assert np.allclose(s2[1, :core.n_feat], s2[1, -core.n_feat:])  # row 1 restarted
+    with pytest.raises(ValueError, match="sensors"):
+        SetpointCore(1, obs_names=("speed",))
+
+
+def test_the_wrapper_drives_the_slip_law_and_keeps_the_terminal_features():
+    venv = SetpointVecEnv(MineTrainBrakingSB3VecEnv(num_envs=2, scenario="slope-10",
+                                                    **ENV_KWARGS))
+    venv.seed(0)
+    obs = venv.reset()
+    assert obs.shape == (2, venv.observation_space.shape[0])
+    ended = 0
+    for _ in range(400):
+        obs, rew, done, infos = venv.step(np.zeros((2, 2), np.float32))
+        for b in np.flatnonzero(done):
+            assert infos[b]["terminal_observation"].shape == obs[b].shape
+            ended += 1
+        if ended >= 2:
+            break
+    assert ended >= 2  # a fixed mid-range target stops the train on 10 per mille
+
+
+def test_deployment_features_equal_the_training_features():
+    """The shipped policy sees what the learner saw: same core, same history."""
+    venv = SetpointVecEnv(MineTrainBrakingSB3VecEnv(num_envs=1, scenario="slope-20",
+                                                    **ENV_KWARGS))
+    venv.seed(3)
+    env = make_env("slope-20", **ENV_KWARGS)
+    raw, _ = env.reset(seed=3)
+    feats = venv.reset()
+    mirror = SetpointCore(1)
+    start = True
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        assert np.allclose(mirror.observe(raw[None], np.array([start])), feats)
+        a = rng.uniform(-1, 1, (1, 2)).astype(np.float32)
+        env_action = mirror.act(raw[None], a, np.array([start]))
+        start = False
+        raw, *_ = env.step(env_action[0])
+        feats, _, done, _ = venv.step(a)
+        if done[0]:
+            break
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("setpoint")
+    path = train("ppo", 16_384, "slope-25", seed=0, n_envs=8, out=out, eval_freq=0,
+                 progress_bar=False, controller="slip-setpoint",
+                 hyperparams={"n_steps": 256, "batch_size": 256})
+    return path
+
+
+def test_saved_meta_names_the_observation_and_a_wrong_env_is_refused(short_run):
+    meta = json.loads(short_run.with_name(short_run.stem + "_meta.json").read_text())
+    assert meta["observation"] == "sensors" and meta["controller"] == "slip-setpoint"
+    pol = load_policy(str(short_run))
+    assert pol.env_kwargs["observation"] == "sensors"
+    with pytest.raises(ValueError, match="sensors"):
+        run_episode(pol, make_env("slope-25"), seed=0)  # the privileged `full` layout
+
+
+class _Random:
+    name = "random"
+
+    def __init__(self, space, seed: int) -> None:
+        self.space = space
+        space.seed(seed)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return self.space.sample(), state
+
+
+def test_a_short_run_on_sensors_beats_random(short_run):
+    def mean_return(policy, kw) -> float:
+        out = []
+        for k in range(3):
+            ep, _ = run_episode(policy, make_env("slope-25", **kw), seed=100 + k)
+            out.append(ep.episode_return)
+        return float(np.mean(out))
+
+    learned = mean_return(load_policy(str(short_run)), ENV_KWARGS)
+    rnd = mean_return(_Random(make_env("slope-25", **ENV_KWARGS).action_space, 0), ENV_KWARGS)
+    assert learned > rnd + 50.0, (learned, rnd)
+
+
+@pytest.mark.parametrize("backend", ["process", "ray"])
+def test_train_seeds_in_parallel(tmp_path, backend):
+    if backend == "ray":
+        pytest.importorskip("ray")
+    out = tmp_path / "seeds"
+    res = subprocess.run([sys.executable, "-m", "train.cli", "train", "--seeds", "1", "2",
+                          "--timesteps", "256", "--n-envs", "2", "--eval-freq", "0",
+                          "--backend", backend, "--out", str(out)],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=600,
+                         env={**__import__("os").environ, "PYTHONPATH": str(REPO)})
+    assert res.returncode == 0, res.stderr
+    for s in (1, 2):
+        meta = json.loads((out / f"seed{s}" / "final_model_meta.json").read_text())
+        assert meta["seed"] == s and meta["timesteps_done"] >= 256
+        assert f"seed {s}: saved model: " in res.stdout

@@ -1,0 +1,422 @@
+"""The benchmark: five suites of distinct held-out cases, every policy one episode per case.
+
+A *case* is a scenario config, the env settings of that case and a reset seed. Suite k
+draws its cases from ``default_rng(SeedSequence(entropy=BENCHMARK_ENTROPY, spawn_key=(k,)))``,
+a seed space apart from training's small integer seeds; within a suite no two cases are
+the same. Suites (docs/benchmark.md): ``random`` (the training distribution),
+``adhesion`` (Polach laws outside the four named rails), ``patch`` (a rail section of
+another condition along the path), ``sensors`` (sensor noise and a speed-sensor bias),
+``no-device`` (no magnetic device).
+
+Per suite and policy: success on the oracle-feasible cases, the stop distance paired
+against the oracle's on the cases both stop, mean stop distance, lock-time share and
+magnet-on time, with 95 % bootstrap intervals over cases for success and the paired ratio.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from envs.config import DEFAULT_RANDOMIZATION, EnvConfig, sample_config
+from envs.scenarios import DEFAULT_CONFIG, RAILS, make_scenario
+
+from .files import atomic_savefig, atomic_write
+
+#: the entropy of the benchmark's seed space (training uses small seeds 0, 1, 2, ...)
+BENCHMARK_ENTROPY = 20261214
+SUITES = ("random", "adhesion", "patch", "sensors", "no-device")
+DEFAULT_POLICIES = ("slip", "oracle", "default", "best-fixed+magnet")
+REFERENCE = "oracle"  # the paired stop distances are against this policy's
+DEFAULT_CASES = 100
+#: suite draws: Polach parameters (adhesion), the patch (patch), the sensors (sensors)
+ADHESION_RANGES = {"mu0": (0.12, 0.6), "A": (0.2, 0.6), "B": (0.1, 1.2), "kA": (0.2, 1.0),
+                   "kS": (0.05, 0.5)}
+PATCH_START_M = (5.0, 25.0)
+PATCH_LENGTH_M = (5.0, 20.0)
+SENSOR_NOISE = (0.002, 0.01)
+SPEED_SENSOR_BIAS = (-0.03, 0.03)
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_SEED = 20261215
+CI_LEVEL = 0.95
+
+
+# ---------------------------------------------------------------------------
+# cases
+# ---------------------------------------------------------------------------
+@dataclass
+class Case:
+    """One benchmark case: a scenario config, its env settings and a reset seed."""
+
+    suite: str
+    index: int
+    config: dict[str, Any]
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+
+    @property
+    def id(self) -> str:
+        return f"{self.suite}-{self.index:03d}"
+
+    def key(self) -> str:
+        """What makes two cases the same (the scenario and the env settings)."""
+        return json.dumps([self.config, self.env_kwargs], sort_keys=True, default=str)
+
+
+def suite_seed_sequence(suite: str) -> np.random.SeedSequence:
+    """The seed sequence of a suite's draws."""
+    return np.random.SeedSequence(entropy=BENCHMARK_ENTROPY, spawn_key=(SUITES.index(suite),))
+
+
+def missing_feature(suite: str) -> str | None:
+    """What the env still lacks for `suite` (None when it can run)."""
+    if suite == "patch" and "rail_sections" not in DEFAULT_CONFIG:
+        return "the scenario field 'rail_sections' (envs.scenarios.DEFAULT_CONFIG)"
+    if suite == "sensors" and "speed_sensor_bias" not in {f.name for f in fields(EnvConfig)}:
+        return "the env setting 'speed_sensor_bias' (envs.config.EnvConfig)"
+    return None
+
+
+def check_suites(suites: Sequence[str]) -> list[str]:
+    """The suite names, deduplicated in order; ValueError for an unknown or unavailable one."""
+    if isinstance(suites, str) or not suites:
+        raise ValueError(f"suites must be a non-empty list of names from {list(SUITES)}")
+    out = list(dict.fromkeys(suites))
+    for s in out:
+        if s not in SUITES:
+            raise ValueError(f"unknown suite {s!r}; known: {', '.join(SUITES)}")
+        need = missing_feature(s)
+        if need:
+            ready = [x for x in SUITES if missing_feature(x) is None]
+            raise ValueError(f"suite {s!r} needs {need}, which this version of envs does not "
+                             f"have yet; run the others with --suites {' '.join(ready)}")
+    return out
+
+
+def _draw(suite: str, rng: np.random.Generator) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One case's scenario config (not yet validated) and env settings."""
+    cfg = sample_config(rng, DEFAULT_RANDOMIZATION)  # mass, slope, rail, speed, device
+    env_kwargs: dict[str, Any] = {}
+    if suite == "adhesion":
+        cfg["rail"] = {k: float(rng.uniform(*r)) for k, r in ADHESION_RANGES.items()}
+    elif suite == "patch":
+        start = float(rng.uniform(*PATCH_START_M))
+        end = start + float(rng.uniform(*PATCH_LENGTH_M))
+        others = [r for r in RAILS if r != cfg["rail"]]
+        cfg["rail_sections"] = [{"start_m": start, "end_m": end,
+                                 "rail": others[int(rng.integers(len(others)))]}]
+    elif suite == "sensors":
+        env_kwargs = {"sensor_noise": float(rng.uniform(*SENSOR_NOISE)),
+                      "speed_sensor_bias": float(rng.uniform(*SPEED_SENSOR_BIAS))}
+    elif suite == "no-device":
+        cfg["device_available"] = False
+    return cfg, env_kwargs
+
+
+def make_cases(suite: str, n: int = DEFAULT_CASES) -> list[Case]:
+    """The first `n` distinct cases of `suite` (the same on every call and in every process)."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"cases must be a positive int, got {n!r}")
+    check_suites([suite])
+    rng = np.random.default_rng(suite_seed_sequence(suite))
+    cases: list[Case] = []
+    seen: set[str] = set()
+    for _ in range(100 * n):  # continuous draws: a repeat is (almost) impossible
+        cfg, env_kwargs = _draw(suite, rng)
+        seed = int(rng.integers(2**31 - 1))
+        case = Case(suite, len(cases), make_scenario(cfg).config(), env_kwargs, seed)
+        if case.key() in seen:
+            continue
+        seen.add(case.key())
+        cases.append(case)
+        if len(cases) == n:
+            return cases
+    raise RuntimeError(f"suite {suite!r}: could not draw {n} distinct cases")
+
+
+# ---------------------------------------------------------------------------
+# episodes (one process runs a chunk of cases for every policy)
+# ---------------------------------------------------------------------------
+_POLICIES: dict[str, tuple[Any, str]] = {}  # spec -> (policy, label), per process
+
+
+def load(spec: str) -> tuple[Any, str]:
+    """The policy of `spec` and its report label, loaded once per process."""
+    if spec not in _POLICIES:
+        from agents.loading import load_policy, parse_spec
+
+        _POLICIES[spec] = (load_policy(spec), parse_spec(spec).label)
+    return _POLICIES[spec]
+
+
+def _rail_text(rail: Any) -> str:
+    if isinstance(rail, str):
+        return rail
+    return " ".join(f"{k}={float(v):.3f}" for k, v in sorted(rail.items()))
+
+
+def case_columns(case: Case) -> dict[str, Any]:
+    """The case's fields for the per-case table."""
+    c = case.config
+    sections = c.get("rail_sections") or []
+    return {"suite": case.suite, "case": case.id, "mass_t": c["mass_t"],
+            "slope_permille": c["slope_permille"], "speed_m_s": c["speed_m_s"],
+            "rail": _rail_text(c["rail"]), "device_available": c["device_available"],
+            "rail_sections": "; ".join(f"{_rail_text(s['rail'])} {s['start_m']:.2f}-"
+                                       f"{s['end_m']:.2f} m" for s in sections),
+            "sensor_noise": case.env_kwargs.get("sensor_noise", ""),
+            "speed_sensor_bias": case.env_kwargs.get("speed_sensor_bias", ""),
+            "seed": case.seed}
+
+
+def run_cases(task: tuple[Sequence[str], Sequence[Case]]) -> list[dict[str, Any]]:
+    """Every policy spec on every case of the task: one row per episode."""
+    from agents.baselines import feasible
+
+    from .evaluation import _policy_env_kwargs, make_env, run_episode
+
+    specs, cases = task
+    rows = []
+    for case in cases:
+        feas = bool(feasible(make_scenario(case.config)))  # once per case (then cached)
+        for spec in specs:
+            policy, label = load(spec)
+            env = make_env(case.config, **_policy_env_kwargs(policy, case.env_kwargs))
+            try:
+                ep, _ = run_episode(policy, env, case.seed, case.id, label)
+            finally:
+                env.close()
+            rows.append({**case_columns(case), "policy": label, "feasible": feas,
+                         "success": ep.success, "stopped": ep.stopped,
+                         "stop_distance_m": ep.stop_distance_m, "distance_m": ep.distance_m,
+                         "lock_time_share": ep.lock_time_share, "magnet_on_s": ep.magnet_on_s,
+                         "peak_slip": ep.peak_slip, "steps": ep.steps,
+                         "end_reason": ep.end_reason})
+    return rows
+
+
+def with_reference(policies: Sequence[str]) -> list[str]:
+    """The policy specs to run: `policies`, and the oracle (the reference) if missing."""
+    from agents.loading import parse_spec
+
+    specs = list(policies)
+    if not specs:
+        raise ValueError("no policies given")
+    labels = [parse_spec(s).label for s in specs]
+    for lb in labels:
+        if labels.count(lb) > 1:
+            raise ValueError(f"policy {lb!r} is given twice")
+    return specs if REFERENCE in labels else specs + [REFERENCE]
+
+
+def run_benchmark(policies: Sequence[str], suites: Sequence[str] = SUITES,
+                  cases: int = DEFAULT_CASES, workers: int = 2, backend: str = "process",
+                  progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
+    """Every policy (and the oracle) on every case of `suites`: one row per episode,
+    ordered by suite, case and policy. Results do not depend on `workers` or `backend`."""
+    from .sweep import parallel_map
+
+    suites = check_suites(suites)
+    specs = with_reference(policies)
+    for spec in specs:  # fail fast on a bad spec, before any work
+        load(spec)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be a positive int, got {workers!r}")
+    all_cases = [c for s in suites for c in make_cases(s, cases)]
+    chunk = max(1, math.ceil(len(all_cases) / (4 * workers)))
+    tasks = [(specs, all_cases[i:i + chunk]) for i in range(0, len(all_cases), chunk)]
+    if workers == 1 and backend == "process":
+        results = []
+        for task in tasks:
+            results.append(run_cases(task))
+            if progress:
+                progress(sum(map(len, results)), len(all_cases) * len(specs))
+    else:
+        results = parallel_map(run_cases, tasks, workers=workers, backend=backend)
+    return [row for rows in results for row in rows]
+
+
+# ---------------------------------------------------------------------------
+# metrics
+# ---------------------------------------------------------------------------
+def bootstrap_ci(values: Sequence[float], resamples: int = BOOTSTRAP_RESAMPLES,
+                 seed: int = BOOTSTRAP_SEED, level: float = CI_LEVEL) -> list[float] | None:
+    """Percentile bootstrap interval of the mean (resampling the values); None if empty."""
+    v = np.asarray(values, dtype=float)
+    if v.size == 0:
+        return None
+    idx = np.random.default_rng(seed).integers(0, v.size, size=(resamples, v.size))
+    lo, hi = np.quantile(v[idx].mean(axis=1), [(1 - level) / 2, (1 + level) / 2])
+    return [float(lo), float(hi)]
+
+
+def _mean(values: Sequence[float]) -> float | None:
+    return float(np.mean(values)) if len(values) else None
+
+
+def suite_metrics(rows: Sequence[Mapping[str, Any]], ref: Mapping[str, Mapping[str, Any]]
+                  ) -> dict[str, Any]:
+    """The metrics of one policy's episodes; `ref` maps a case id to the oracle's episode."""
+    feas = [r for r in rows if r["feasible"]]
+    success = [float(r["success"]) for r in feas]
+    pairs = [(r["stop_distance_m"], ref[r["case"]]["stop_distance_m"]) for r in rows
+             if r["success"] and ref[r["case"]]["success"]]
+    ratio = [d / d_ref - 1.0 for d, d_ref in pairs]
+    return {
+        "cases": len(rows), "feasible_cases": len(feas),
+        "feasible_success_rate": _mean(success), "feasible_success_ci": bootstrap_ci(success),
+        "feasible_lockups": sum(r["lock_time_share"] > 0 for r in feas),
+        "paired_cases": len(pairs), "paired_stop_ratio": _mean(ratio),
+        "paired_stop_ratio_ci": bootstrap_ci(ratio),
+        "paired_mean_stop_m": _mean([d for d, _ in pairs]),
+        "reference_mean_stop_m": _mean([d for _, d in pairs]),
+        "success_rate": _mean([float(r["success"]) for r in rows]),
+        "lock_time_share": _mean([r["lock_time_share"] for r in rows]),
+        "magnet_on_s": _mean([r["magnet_on_s"] for r in rows]),
+    }
+
+
+def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, dict[str, Any]]]:
+    """{suite: {policy: metrics}}, plus the suite ``all`` over every case."""
+    suites = list(dict.fromkeys(r["suite"] for r in rows)) + ["all"]
+    policies = list(dict.fromkeys(r["policy"] for r in rows))
+    ref = {r["case"]: r for r in rows if r["policy"] == REFERENCE}
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for s in suites:
+        in_s = [r for r in rows if s in ("all", r["suite"])]
+        out[s] = {p: suite_metrics([r for r in in_s if r["policy"] == p], ref) for p in policies}
+    return out
+
+
+# ---------------------------------------------------------------------------
+# reports
+# ---------------------------------------------------------------------------
+def _pct(v: float | None, signed: bool = False) -> str:
+    return "-" if v is None else (f"{100 * v:+.1f} %" if signed else f"{100 * v:.1f} %")
+
+
+def _ci(ci: list[float] | None, signed: bool = False) -> str:
+    if ci is None:
+        return ""
+    f = "{:+.1f}" if signed else "{:.1f}"
+    return f" [{f.format(100 * ci[0])}, {f.format(100 * ci[1])}]"
+
+
+def _num(v: float | None, digits: int = 2) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def to_markdown(summary: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> str:
+    """One table: a line per (suite, policy)."""
+    lines = ["| suite | policy | cases | feasible | success (feasible) [95 % CI] | lock-ups "
+             "(feasible) | paired | stop vs oracle [95 % CI] | mean stop m, policy / oracle "
+             "(paired) | "
+             "lock time | magnet on s |", "|" + "---|" * 11]
+    for s, pols in summary.items():
+        for p, m in pols.items():
+            lines.append(
+                f"| {s} | {p} | {m['cases']} | {m['feasible_cases']} | "
+                f"{_pct(m['feasible_success_rate'])}{_ci(m['feasible_success_ci'])} | "
+                f"{m['feasible_lockups']} | {m['paired_cases']} | "
+                f"{_pct(m['paired_stop_ratio'], True)}{_ci(m['paired_stop_ratio_ci'], True)} | "
+                f"{_num(m['paired_mean_stop_m'])} / {_num(m['reference_mean_stop_m'])} | "
+                f"{_pct(m['lock_time_share'])} | "
+                f"{_num(m['magnet_on_s'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def report_markdown(summary: Mapping[str, Any], meta: Mapping[str, Any]) -> str:
+    return (f"# Benchmark\n\n{meta['cases']} distinct cases per suite, seed space "
+            f"SeedSequence(entropy={meta['entropy']}, spawn_key=(suite index,)).\n\n"
+            + to_markdown(summary)
+            + "\nFeasible: the oracle's kernel run stops the case within 40 m without lock-up. "
+              "Stop vs oracle: mean of (stop distance / the oracle's - 1) over the cases both "
+              f"stop successfully (paired). Intervals: {meta['resamples']} bootstrap resamples "
+              "of the cases. Lock time and magnet on: means over all cases.\n")
+
+
+CSV_COLUMNS = ("cases", "feasible_cases", "feasible_success_rate", "feasible_success_ci",
+               "feasible_lockups", "paired_cases", "paired_stop_ratio", "paired_stop_ratio_ci",
+               "paired_mean_stop_m", "reference_mean_stop_m", "success_rate", "lock_time_share",
+               "magnet_on_s")
+
+
+def to_csv(summary: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> str:
+    """A row per (suite, policy); an interval is two columns, ``_lo`` and ``_hi``."""
+    head = ["suite", "policy"]
+    for c in CSV_COLUMNS:
+        head += [f"{c}_lo", f"{c}_hi"] if c.endswith("_ci") else [c]
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(head)
+    for s, pols in summary.items():
+        for p, m in pols.items():
+            row: list[Any] = [s, p]
+            for c in CSV_COLUMNS:
+                row += (m[c] or ["", ""]) if c.endswith("_ci") else ["" if m[c] is None else m[c]]
+            w.writerow(row)
+    return buf.getvalue()
+
+
+def episodes_csv(rows: Sequence[Mapping[str, Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def plot_paired(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], path: str | os.PathLike
+                ) -> Path:
+    """Per suite, each policy's paired stop-distance ratio to the oracle with its 95 % CI."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    suites = list(summary)
+    ncol = min(3, len(suites))
+    nrow = math.ceil(len(suites) / ncol)
+    fig, axs = plt.subplots(nrow, ncol, figsize=(4.0 * ncol, 2.8 * nrow), squeeze=False)
+    for ax in axs.flat[len(suites):]:
+        ax.set_visible(False)
+    for ax, s in zip(axs.flat, suites):
+        pols = list(summary[s])
+        for y, p in enumerate(pols):
+            m = summary[s][p]
+            if m["paired_stop_ratio"] is None:
+                continue
+            x, (lo, hi) = 100 * m["paired_stop_ratio"], [100 * v for v in m["paired_stop_ratio_ci"]]
+            ax.errorbar([x], [y], xerr=[[x - lo], [hi - x]], fmt="o", capsize=3)
+        ax.set_yticks(range(len(pols)), pols)
+        ax.axvline(0.0, color="k", lw=0.8)
+        ax.set_title(s, fontsize=10)
+        ax.set_xlabel("stop distance vs oracle, %")
+        ax.grid(alpha=0.3)
+    fig.suptitle("Paired stop distance against the oracle (95 % bootstrap CI)", fontsize=10)
+    fig.tight_layout()
+    p = atomic_savefig(fig, path, dpi=110)
+    plt.close(fig)
+    return p
+
+
+def write_reports(summary: Mapping[str, Any], rows: Sequence[Mapping[str, Any]],
+                  meta: Mapping[str, Any], out: str | os.PathLike) -> dict[str, Path]:
+    """results.md, results.csv, results.json, episodes.csv and paired_stop.png (atomic)."""
+    out = Path(out)
+    return {
+        "markdown": atomic_write(out / "results.md", report_markdown(summary, meta)),
+        "csv": atomic_write(out / "results.csv", to_csv(summary)),
+        "json": atomic_write(out / "results.json", json.dumps(
+            {"meta": dict(meta), "results": summary}, indent=1)),
+        "episodes": atomic_write(out / "episodes.csv", episodes_csv(rows)),
+        "plot": plot_paired(summary, out / "paired_stop.png"),
+    }

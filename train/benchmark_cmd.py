@@ -1,0 +1,78 @@
+"""`minebrake benchmark`: policies on five suites of distinct held-out cases (docs/benchmark.md)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .benchmark import DEFAULT_CASES, DEFAULT_POLICIES, SUITES
+from .sweep import BACKENDS
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("benchmark", help="policies on the held-out benchmark suites "
+                                         "(success, stop distance vs the oracle, CIs)")
+    p.add_argument("--policy", action="append", default=None,
+                   help="a saved model path or a baseline, as for evaluate (repeatable; default: "
+                        f"{' '.join(DEFAULT_POLICIES)}); the oracle always runs as the reference")
+    p.add_argument("--suites", nargs="+", default=None, metavar="SUITE",
+                   help=f"suites to run (default: all of {' '.join(SUITES)})")
+    p.add_argument("--cases", default=str(DEFAULT_CASES), help="distinct cases per suite")
+    p.add_argument("--workers", default="2", help="worker processes")
+    p.add_argument("--backend", choices=BACKENDS, default="process",
+                   help="parallel backend: a process pool, or Ray (pip install 'minebrake[ray]')")
+    p.add_argument("--out", default="results/benchmark", help="folder for tables and the plot")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def _count(flag: str, text: str) -> int:
+    """A positive integer option, else a ValueError naming the flag."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise ValueError(f"argument {flag}: expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise ValueError(f"argument {flag}: must be >= 1, got {value}")
+    return value
+
+
+def run(args: argparse.Namespace) -> int:
+    from .benchmark import (BENCHMARK_ENTROPY, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED,
+                            check_suites, load, run_benchmark, summarize, to_markdown,
+                            with_reference, write_reports)
+    from .files import check_out_dir
+
+    cases = _count("--cases", args.cases)
+    workers = _count("--workers", args.workers)
+    suites = check_suites([s for arg in (args.suites or SUITES) for s in arg.split(",") if s])
+    specs = with_reference(args.policy or list(DEFAULT_POLICIES))
+    for spec in specs:  # a bad --policy fails now, before any work
+        load(spec)
+    check_out_dir(args.out, "--out")  # the reports are written at the end
+
+    def progress(done: int, total: int) -> None:
+        if not args.json:
+            print(f"\r  ran {done}/{total} episodes", end="", file=sys.stderr, flush=True)
+
+    if not args.json:
+        print(f"benchmark: {len(suites)} suite(s) x {cases} cases x {len(specs)} policies on "
+              f"{workers} worker(s)", file=sys.stderr)
+    try:
+        rows = run_benchmark(specs, suites, cases, workers, args.backend, progress)
+    finally:  # end the progress line, also on Ctrl-C or an error
+        if not args.json and workers == 1:
+            print(file=sys.stderr)
+    summary = summarize(rows)
+    meta = {"entropy": BENCHMARK_ENTROPY, "suites": suites, "cases": cases,
+            "policies": list(dict.fromkeys(r["policy"] for r in rows)), "specs": specs,
+            "resamples": BOOTSTRAP_RESAMPLES, "bootstrap_seed": BOOTSTRAP_SEED}
+    paths = write_reports(summary, rows, meta, args.out)
+    if args.json:
+        print(json.dumps({"meta": meta, "results": summary}))
+    else:
+        print(to_markdown(summary))
+        for k, v in paths.items():
+            print(f"{k:10s} {v}")
+    return 0

@@ -1,0 +1,25 @@
+# PPO for the learned slip-target controller (agents/learned.py, `--controller slip-setpoint`):
+# the policy sees 4 control steps of the `sensors` observation and the estimated slips, and
+# sets the slip target of each axle's wheel-slide protection every 0.1 s. The env settings
+# (observation="sensors", per_axle=True) come from agents.learned.ENV_KWARGS.
+MineTrainBraking-v0:
+  n_envs: 16
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+  normalize: "dict(norm_obs=True, norm_reward=True)"
+  n_steps: 256
+  batch_size: 512
+  n_epochs: 10
+  gamma: 0.998
+  gae_lambda: 0.95
+  learning_rate: lin_3e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-0.5)"
+  # a larger reward for the margin left to the 40 m mark pulls the targets toward the peak
+  env_kwargs: "dict(reward_weights=dict(stop_margin=100.0))"
+  eval_freq: 50000
+  torch_threads: 1
+  numba_threads: 1

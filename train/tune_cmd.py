@@ -1,0 +1,83 @@
+"""`minebrake tune-slip`: tune the wheel-slide-protection baseline on the training distribution.
+
+The slip controller is the anchor a learned controller must beat, so it is tuned in good
+faith: a grid over its set point, gain and low-speed slip-velocity floor, each setting run on
+the same oracle-feasible cases drawn from the training distribution (``DEFAULT_RANDOMIZATION``,
+generator seed 0: the training side of the seed space, apart from the benchmark's), on the
+`sensors` observation with its default noise. The best setting has the highest success
+rate, then the shortest mean stop distance; `agents.baselines.SlipController`'s defaults are
+that setting (docs/benchmark.md gives the table).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+from typing import Any
+
+import numpy as np
+
+TARGETS = (0.02, 0.03, 0.05, 0.08)
+GAINS = (100.0, 150.0, 250.0)
+FLOORS = (0.02, 0.03, 0.05)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("tune-slip", help="tune the slip controller on the training distribution")
+    p.add_argument("--cases", type=int, default=100,
+                   help="training-distribution draws (the feasible ones are used; default 100)")
+    p.add_argument("--seed", type=int, default=0, help="generator seed of the draws (default 0)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def tuning_cases(n: int, seed: int) -> list[dict[str, Any]]:
+    """The oracle-feasible scenario configs among `n` training-distribution draws."""
+    from agents.baselines import feasible
+    from envs.config import DEFAULT_RANDOMIZATION, sample_config
+    from envs.scenarios import make_scenario
+
+    rng = np.random.default_rng(seed)
+    draws = [sample_config(rng, DEFAULT_RANDOMIZATION) for _ in range(n)]
+    return [c for c in draws if feasible(make_scenario(c))]
+
+
+def score(params: dict[str, float], cases: list[dict[str, Any]]) -> dict[str, float]:
+    """Success rate and mean stop distance (distance run where it did not stop) of one setting."""
+    from agents.baselines import SlipController
+    from envs.mine_train_env import MineTrainBrakingEnv
+
+    from .evaluation import run_episode
+
+    ok, dist = 0, []
+    for j, cfg in enumerate(cases):
+        pol = SlipController(**params)
+        env = MineTrainBrakingEnv(scenario=cfg, **pol.env_kwargs)
+        ep, _ = run_episode(pol, env, seed=j)
+        ok += int(ep.success)
+        dist.append(ep.stop_distance_m if ep.stop_distance_m is not None else ep.distance_m)
+    return {"success_rate": ok / max(len(cases), 1), "mean_stop_distance_m": float(np.mean(dist))}
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.cases < 1:
+        raise ValueError(f"--cases must be >= 1, got {args.cases}")
+    cases = tuning_cases(args.cases, args.seed)
+    rows = []
+    for target, gain, floor in itertools.product(TARGETS, GAINS, FLOORS):
+        params = {"slip_target": target, "gain_nm": gain, "min_slip_speed_m_s": floor}
+        rows.append({**params, **score(params, cases)})
+    rows.sort(key=lambda r: (-r["success_rate"], r["mean_stop_distance_m"]))
+    if args.json:
+        print(json.dumps({"cases": len(cases), "best": rows[0], "rows": rows}, indent=1))
+        return 0
+    print(f"slip controller on {len(cases)} feasible training-distribution cases "
+          f"(of {args.cases} draws, seed {args.seed}), sensors observation, per axle")
+    print("| slip target | gain N m | slip-velocity floor m/s | success | mean stop m |")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['slip_target']:g} | {r['gain_nm']:g} | {r['min_slip_speed_m_s']:g} | "
+              f"{100 * r['success_rate']:.1f} % | {r['mean_stop_distance_m']:.2f} |")
+    print(f"best: {rows[0]}")
+    return 0
