@@ -30,3 +30,12 @@ def test_the_papers_torque_locks_on_the_papers_rail_in_evaluate():
     summary = json.loads(out.stdout[out.stdout.index("{"):])
     row = summary["fixed:1147"]["paper-stage1"]
     assert row["lock_time_share"] > 0 and row["success_rate"] == 0.0
+
+
+def test_evaluate_writes_its_plots(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "train.cli", "evaluate", "--policy", "fixed:900+magnet",
+                          "--scenarios", "slope-10", "--episodes", "1", "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    for name in ("stop_vs_slope.png", "trajectories.png", "results.md"):
+        assert (tmp_path / name).stat().st_size > 0

@@ -32,7 +32,7 @@ from agents.baselines import RUN_T_END_S, best_fixed_torque, fixed_run, run_succ
 from agents.loading import PolicySpec, parse_spec
 from envs.physics.params import RAIL_CONDITIONS
 from envs.physics.runs import FixedRun
-from envs.rules import BRAKING_PATH_LIMIT_M, MAX_TORQUE_NM, is_locked, is_success
+from envs.rules import BRAKING_PATH_LIMIT_M, MAX_TORQUE_NM, is_success
 from envs.scenarios import DEFAULT_CONFIG, MASS_RANGE_T, Scenario, make_scenario
 from envs.simulate import simulate
 

@@ -32,9 +32,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
-import re
 import shlex
-import shutil
 import signal
 import sys
 import tempfile
@@ -51,7 +49,9 @@ from agents.loading import ALGOS, meta_path, stats_path
 from envs.registration import ENV_ID
 
 from .evaluation import make_env
-from .files import check_out_dir, default_mode
+from .files import default_mode
+from .run_folder import (_EVAL_PARTIAL, _read_meta, latest_state,  # noqa: F401  (re-exported)
+                         prepare_run_folder, resume_plan)
 
 CONFIG_DIR = Path(__file__).with_name("config")
 #: keys of the yaml that are not algorithm constructor arguments
@@ -59,13 +59,6 @@ _NON_ALGO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "env_kwargs", 
                   "n_eval_envs", "checkpoint_freq", "torch_threads", "numba_threads")
 #: checkpoints per run unless asked for another number
 DEFAULT_CHECKPOINTS = 10
-#: what a training run writes in its folder (``--overwrite`` clears nothing else)
-_RUN_ENTRY = re.compile(r"(best|final|interrupted)_model(\.zip|_vecnormalize\.pkl|_meta\.json)"
-                        r"|checkpoints|tb|evaluations\.npz|\.evaluations-partial\.npz"
-                        r"|\.tmp-.*|\.minebrake-probe-.*")
-_EVAL_PARTIAL = ".evaluations-partial"  # EvalCallback's np.savez target, moved into place
-
-
 class TrainingInterrupted(KeyboardInterrupt):
     """Ctrl-C during training, raised once the model of the steps done is saved at `path`."""
 
@@ -102,86 +95,6 @@ def linear_schedule(initial: float):
         return progress_remaining * initial
 
     return schedule
-
-
-# ---------------------------------------------------------------------------
-# the run folder
-# ---------------------------------------------------------------------------
-def _read_meta(model: Path) -> dict[str, Any] | None:
-    try:
-        meta = json.loads(meta_path(model).read_text())
-        int(meta["timesteps_done"])
-        return meta
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-
-
-def latest_state(out: str | os.PathLike) -> tuple[Path, dict[str, Any]] | None:
-    """The saved state of the run in `out` with the most steps done (a checkpoint, the
-    interrupted or the final model, each with its statistics and meta), or None."""
-    out = Path(out)
-    cands = [*sorted((out / "checkpoints").glob("model_*_steps.zip")),
-             out / "interrupted_model.zip", out / "final_model.zip"]
-    best: tuple[int, int, Path, dict[str, Any]] | None = None
-    for order, p in enumerate(cands):
-        meta = _read_meta(p) if p.is_file() and stats_path(p).is_file() else None
-        if meta is not None:
-            key = (int(meta["timesteps_done"]), order)  # ties: the later kind of file
-            if best is None or key > best[:2]:
-                best = (*key, p, meta)
-    return None if best is None else (best[2], best[3])
-
-
-def prepare_run_folder(out: str | os.PathLike, *, overwrite: bool = False,
-                       resume: bool = False) -> tuple[Path, dict[str, Any]] | None:
-    """Check `out` before any training: a usable folder that is empty or missing; with
-    `overwrite`, cleared (only if all in it is a run's); with `resume`, the state to
-    continue from (see `latest_state`), returned. ValueError, naming the flag, otherwise."""
-    if overwrite and resume:
-        raise ValueError("--overwrite and --resume exclude each other")
-    out = check_out_dir(out)
-    entries = sorted(e.name for e in out.iterdir()) if out.is_dir() else []
-    if resume:
-        state = latest_state(out)
-        if state is None:
-            raise ValueError(f"--resume: no saved model of a run in {out} to continue from")
-        return state
-    if not entries:
-        return None
-    if not overwrite:
-        raise ValueError(f"--out {out} is not empty (a previous run?): add --resume to "
-                         "continue that run or --overwrite to replace it")
-    foreign = [e for e in entries if not _RUN_ENTRY.fullmatch(e)]
-    if foreign:
-        raise ValueError(f"--overwrite: {out} holds files that are not a training run's "
-                         f"({', '.join(foreign[:3])}); not clearing it")
-    for name in entries:
-        p = out / name
-        if p.is_dir() and not p.is_symlink():
-            shutil.rmtree(p)
-        else:
-            p.unlink()
-    return None
-
-
-def resume_plan(out: str | os.PathLike, *, algo: str | None = None, scenario: Any = None,
-                seed: int | None = None, n_envs: int | None = None,
-                timesteps: int | None = None) -> dict[str, Any]:
-    """How the run in `out` continues: its latest state (``path``, ``meta``), ``done`` and
-    ``total`` steps and its settings (``algo``, ``scenario``, ``seed``, ``n_envs``). Given
-    settings (not None) must match the run's; ValueError naming the flag otherwise."""
-    path, run = prepare_run_folder(out, resume=True)
-    for name, value in (("algo", algo), ("scenario", scenario), ("seed", seed), ("n_envs", n_envs)):
-        if value is not None and value != run.get(name):
-            raise ValueError(f"--resume: --{name.replace('_', '-')} {value!r} differs from the "
-                             f"run in {out} ({run.get(name)!r})")
-    done = int(run["timesteps_done"])
-    total = int(timesteps if timesteps is not None else run.get("timesteps", done))
-    if total <= done:
-        raise ValueError(f"--resume: the run in {out} has done {done} of its {total} steps; "
-                         "give a larger --timesteps to train it further")
-    return {"path": path, "meta": run, "done": done, "total": total, "algo": run.get("algo"),
-            "scenario": run.get("scenario"), "seed": run.get("seed"), "n_envs": run.get("n_envs")}
 
 
 def rollout_steps(model: Any) -> int:
@@ -438,6 +351,34 @@ def _save_interrupted(model: Any, vecnorm: Any, out: Path,
     return TrainingInterrupted(path, done)
 
 
+def _new_meta(algo: str, hp: Mapping[str, Any], controller: str, scenario: Any, seed: int,
+              n_envs: int | None, timesteps: int | None) -> dict[str, Any]:
+    """The meta of a new run: its id, settings (the learned controller's env settings on top
+    of the yaml's), seed, target steps and the command that started it."""
+    env_kwargs = dict(hp.get("env_kwargs") or {})
+    if controller != "direct":
+        from agents.learned import ENV_KWARGS
+
+        env_kwargs = {**env_kwargs, **ENV_KWARGS}
+    total = int(timesteps if timesteps is not None else float(hp.get("n_timesteps", 200_000)))
+    return {"run_id": uuid.uuid4().hex, "algo": algo, "env_id": ENV_ID, "env_kwargs": env_kwargs,
+            "observation": env_kwargs.get("observation", "full"), "controller": controller,
+            "scenario": scenario, "seed": seed, "n_envs": int(n_envs or hp.get("n_envs", 8)),
+            "timesteps": total, "command": _command(), "created": _now()}
+
+
+def _resumed_meta(plan: Mapping[str, Any], out: Path) -> dict[str, Any]:
+    """The meta of a resumed run: the run's, its new target, and where it resumed from."""
+    meta = {k: v for k, v in plan["meta"].items()
+            if k not in ("timesteps_done", "best_mean_reward", "interrupted")}
+    meta.setdefault("env_kwargs", {})
+    meta["n_envs"], meta["timesteps"] = int(plan["n_envs"]), int(plan["total"])
+    meta["resumed"] = [*plan["meta"].get("resumed", []), {
+        "from": str(plan["path"].relative_to(out)), "timesteps_done": plan["done"],
+        "command": _command(), "at": _now()}]
+    return meta
+
+
 def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any = None,
           seed: int | None = 0, n_envs: int | None = None, out: str | os.PathLike = "runs/ppo", *,
           hyperparams: Mapping[str, Any] | None = None, eval_freq: int | None = None,
@@ -482,30 +423,12 @@ def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any 
     hp.update(dict(hyperparams or {}))
     if plan is None:
         prepare_run_folder(out, overwrite=overwrite)  # refuses a used folder, or clears it
-        state = None
-        done = 0
-        total = int(timesteps if timesteps is not None else float(hp.get("n_timesteps", 200_000)))
-        n_envs = int(n_envs or hp.get("n_envs", 8))
-        env_kwargs = dict(hp.get("env_kwargs") or {})
-        if controller != "direct":
-            from agents.learned import ENV_KWARGS
-
-            env_kwargs = {**env_kwargs, **ENV_KWARGS}
-        meta: dict[str, Any] = {
-            "run_id": uuid.uuid4().hex, "algo": algo, "env_id": ENV_ID, "env_kwargs": env_kwargs,
-            "observation": env_kwargs.get("observation", "full"), "controller": controller,
-            "scenario": scenario, "seed": seed, "n_envs": n_envs, "timesteps": total,
-            "command": _command(), "created": _now()}
+        state, done = None, 0
+        meta = _new_meta(algo, hp, controller, scenario, seed, n_envs, timesteps)
     else:
-        state = plan["path"], plan["meta"]
-        n_envs, done, total = int(n_envs), plan["done"], plan["total"]
-        env_kwargs = dict(plan["meta"].get("env_kwargs") or {})
-        meta = {k: v for k, v in plan["meta"].items()
-                if k not in ("timesteps_done", "best_mean_reward", "interrupted")}
-        meta["timesteps"] = total
-        meta["resumed"] = [*plan["meta"].get("resumed", []), {
-            "from": str(plan["path"].relative_to(out)), "timesteps_done": done,
-            "command": _command(), "at": _now()}]
+        state, done = (plan["path"], plan["meta"]), plan["done"]
+        meta = _resumed_meta(plan, out)
+    n_envs, total, env_kwargs = int(meta["n_envs"]), int(meta["timesteps"]), meta["env_kwargs"]
 
     import torch
     from stable_baselines3.common.utils import set_random_seed

@@ -1,0 +1,67 @@
+"""The docs a new user reads: every path they name exists, every quoted command parses."""
+
+from __future__ import annotations
+
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from train.cli import build_parser
+
+REPO = Path(__file__).resolve().parents[1]
+DOCS = [REPO / "README.md", *sorted((REPO / "docs").rglob("*.md")),
+        REPO / "train" / "models" / "README.md"]
+#: a repository path in backticks: a top-level folder of the project, then a file or folder
+PATH_RE = re.compile(r"`((?:envs|agents|train|tests|bench|docs|\.ci)/[A-Za-z0-9_./{}-]*)`")
+COMMAND_RE = re.compile(r"^\s*(?:\$ )?minebrake (.+?)(?:\s+#.*)?$", re.M)
+
+
+def _paths(text: str) -> list[str]:
+    out = []
+    for p in PATH_RE.findall(text):
+        p = p.rstrip(".")
+        if "{" in p:  # learned_seed{0,1,2}.zip: every member
+            head, alts, tail = re.match(r"(.*)\{(.*)\}(.*)", p).groups()
+            out += [head + a + tail for a in alts.split(",")]
+        elif "*" not in p and "<" not in p:
+            out.append(p)
+    return out
+
+
+@pytest.mark.parametrize("doc", DOCS, ids=lambda p: str(p.relative_to(REPO)))
+def test_every_path_a_doc_names_exists(doc):
+    missing = [p for p in _paths(doc.read_text()) if not (REPO / p).exists()]
+    assert not missing, f"{doc.name} names paths that do not exist: {missing}"
+
+
+def _commands() -> list[tuple[str, str]]:
+    out = []
+    for doc in DOCS:
+        in_code = False
+        for line in doc.read_text().splitlines():
+            if line.strip().startswith("```"):
+                in_code = not in_code
+                continue
+            m = COMMAND_RE.match(line) if in_code else None
+            if m:
+                out.append((doc.name, m.group(1)))
+        # commands quoted inline as `minebrake ...`
+        out += [(doc.name, c) for c in re.findall(r"`minebrake ([^`]+)`", doc.read_text())]
+    return out
+
+
+#: the placeholders the docs write in usage lines, and an example value of each
+PLACEHOLDERS = {"G": "45", "DEG": "45", "P": "slip", "SPEC": "slip", "SUITE": "random", "S": "0",
+                "N": "1", "START:END:RAIL": "5:10:wet", "REV": "HEAD"}
+
+
+@pytest.mark.parametrize("doc, command", _commands(), ids=lambda v: str(v)[:60])
+def test_every_quoted_command_parses(doc, command):
+    text = re.sub(r"\[[^\]]*\]", " ", command.replace("\n", " "))  # optional parts of usage lines
+    words = [PLACEHOLDERS.get(w, w) for w in shlex.split(text) if w not in ("...", "|")]
+    try:
+        build_parser().parse_args(words)
+    except SystemExit as exc:
+        pytest.fail(f"{doc}: `minebrake {command}` does not parse (exit {exc.code})")
