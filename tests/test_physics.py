@@ -14,7 +14,6 @@ from envs.physics import model as M
 from envs.physics.batch import TrainBatch
 from envs.physics.measure import MI
 from envs.physics.params import RAIL_CONDITIONS, TrainParams, creep_coefficient, pack
-from envs.rules import LOCK_SLIP
 from envs.scenarios import make_scenario
 from envs.simulate import FixedProgram, simulate
 
