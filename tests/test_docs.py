@@ -65,3 +65,38 @@ def test_every_quoted_command_parses(doc, command):
         build_parser().parse_args(words)
     except SystemExit as exc:
         pytest.fail(f"{doc}: `minebrake {command}` does not parse (exit {exc.code})")
+
+
+def test_the_committed_reproduction_is_what_reproduce_prints(tmp_path):
+    """docs/reproduction/reproduction.md is generated: it must match the committed code."""
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-m", "train.cli", "reproduce", "--out", str(tmp_path),
+                          "--workers", "1"], capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "reproduction.md").read_text() == \
+        (REPO / "docs" / "reproduction" / "reproduction.md").read_text()
+
+
+def test_the_readme_mass_table_is_what_mass_prints():
+    """The README's allowable-mass table, row by row, against `minebrake mass --json`."""
+    import json
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-m", "train.cli", "mass", "--slopes", "10", "30", "40",
+                          "--policy", "best-fixed", "--policy", "best-fixed+load", "--policy",
+                          "best-fixed+magnet", "--policy", "oracle", "--json"],
+                         capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert res.returncode == 0, res.stderr
+    data = json.loads(res.stdout)
+    text = (REPO / "README.md").read_text()
+    table = text[text.index("| slope | best-fixed | + extra wheel load only"):].split("\n\n")[0]
+    for line in table.splitlines()[2:]:
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        slope = cells[0]
+        assert cells[1] == f"{data['best-fixed'][slope]['allowable_mass_t']:.1f}"
+        assert cells[2].startswith(f"{data['best-fixed+load'][slope]['allowable_mass_t']:.1f}")
+        assert cells[4].startswith(f"{data['best-fixed+magnet'][slope]['allowable_mass_t']:.1f}")
+        assert cells[5] == f"{data['oracle'][slope]['allowable_mass_t']:.1f}"
