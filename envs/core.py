@@ -303,7 +303,7 @@ class BrakingCore:
         self.params: list[TrainParams | None] = [None] * B
         self._sc_info: list[dict[str, Any]] = [{} for _ in range(B)]
         self._scen = {k: np.full(B, None, dtype=object) for k in ("name",) + tuple(DEFAULT_CONFIG)}
-        self._dict_rails = False  # a row's rail is a dict of Polach parameters
+        self._mutable: list[str] = []  # scenario fields where a row holds a dict or a list
 
     # -- resets and steps ------------------------------------------------------------
     def reset_rows(self, rows: Any, rngs: list[np.random.Generator],
@@ -324,7 +324,8 @@ class BrakingCore:
             r[R_DEVICE] = 1.0 if sc.device_available else 0.0
             r[R_SLOPE] = sc.slope_permille
             r[R_MASS] = sc.mass_t
-        self._dict_rails = any(isinstance(r, dict) for r in self._scen["rail"])
+        self._mutable = [k for k, arr in self._scen.items()
+                         if any(isinstance(v, (dict, list)) for v in arr)]
         mask = np.zeros(self.n, dtype=np.bool_)
         mask[rows] = True
         self.batch.measure(mask)
@@ -441,11 +442,10 @@ class BrakingCore:
                 out[k] = arr.astype(np.bool_)
             else:
                 out[k] = arr.copy()
-        if self._dict_rails:
-            out["rail"][:] = [_fresh(r) for r in out["rail"]]
-        sections = out["rail_sections"]  # a list per row: filled one by one, never broadcast
-        for b in range(self.n):
-            sections[b] = _fresh(sections[b])
+        for k in self._mutable:  # fresh dicts and lists, filled one by one (never broadcast)
+            arr = out[k]
+            for b in range(self.n):
+                arr[b] = _fresh(arr[b])
         return out
 
 

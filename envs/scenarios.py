@@ -190,10 +190,9 @@ def validate_config(config: Mapping[str, Any]) -> dict[str, Any]:
             out[key] = _rail(value)
         elif key == "rail_sections":
             out[key] = _rail_sections(value)
-        elif key == "thrust_angle_deg":
-            out[key] = _number(key, value, 0.0, 90.0)
-            if not 0.0 < out[key] < 90.0:
-                raise ValueError(f"scenario field {key!r} must be in (0, 90) degrees, got {value!r}")
+        elif key == "thrust_angle_deg":  # an inclined thrust: 0 < gamma < 90 degrees
+            out[key] = check_number(f"scenario field {key!r}", value, 0.0, 90.0, strict_lo=True,
+                                    strict_hi=True)
         elif key in ("device_available", "load_transfer"):
             if not isinstance(value, (bool, np.bool_)):
                 raise TypeError(f"scenario field {key!r} must be a bool, got {value!r}")

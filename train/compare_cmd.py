@@ -122,9 +122,10 @@ def run(args: argparse.Namespace) -> int:
         rows = run_benchmark(specs, cases=args.cases, workers=args.workers, progress=progress)
     finally:  # end the progress line, also on Ctrl-C or an error
         print(file=sys.stderr)
-    this = "learned (this run)" if args.model is None else parse_spec(model).label
+    label = parse_spec(model).label  # reads the model's meta: once, not per row
+    this = "learned (this run)" if args.model is None else label
     for r in rows:
-        if r["policy"] == parse_spec(model).label:
+        if r["policy"] == label:
             r["policy"] = this
     _say(f"    benchmarked in {time.time() - t1:.0f} s")
     _say("3/3 writing tables and plots ...")

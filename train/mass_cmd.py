@@ -120,7 +120,9 @@ def run(args: argparse.Namespace) -> int:
     devices = {"on": (True,), "off": (False,), "both": (True, False)}[args.device]
     for pol in policies:  # fail on a bad spec here, before any worker starts
         check_spec(pol)
-    make_scenario(None, thrust_angle_deg=args.thrust_angle)  # checks the angle, names the field
+    # checks the angle (naming the field) before any work; its pole friction goes in the header
+    pole_friction_n = make_scenario(None, thrust_angle_deg=args.thrust_angle).params() \
+        .magnet.friction_force_n
     rows = mass_sweep(policies, args.slopes, args.rail, args.speed, devices, workers=args.workers,
                       backend=args.backend, ray_address=args.ray_address, rel_tol=args.rel_tol,
                       thrust_angle_deg=args.thrust_angle,
@@ -137,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
           f"v0 {args.speed:g} m/s, 40 m path, no wheel lock-up; increments over {REFERENCE}")
     print(f"torque cap {MAX_TORQUE_NM:g} N m per wheel (best-fixed search, methodology and env "
           f"alike); thrust angle {args.thrust_angle:g} deg (pole friction "
-          f"{make_scenario(None, thrust_angle_deg=args.thrust_angle).params().magnet.friction_force_n:.0f}"
+          f"{pole_friction_n:.0f}"
           f" N per section, N_F 4000 N); load transfer {args.load_transfer}")
     print_table("simulation (bisection over the full model):", table, args.slopes)
     print()

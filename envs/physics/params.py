@@ -449,9 +449,11 @@ SLOPE_RANGE_PERMILLE = (0.0, 50.0)  # SOU 10.1.001.85790.007: tracks of 5..50 pe
 
 
 def check_number(name: str, value: Any, lo: float | None = None, hi: float | None = None,
-                 strict_lo: bool = False, allow_inf: bool = False) -> float:
+                 strict_lo: bool = False, allow_inf: bool = False,
+                 strict_hi: bool = False) -> float:
     """`value` as a float; TypeError unless a real number, ValueError naming `name` unless
-    finite (or +inf with `allow_inf`) and within [lo, hi] (lo excluded with `strict_lo`)."""
+    finite (or +inf with `allow_inf`) and within [lo, hi] (lo excluded with `strict_lo`, hi
+    with `strict_hi`)."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise TypeError(f"{name} must be a number, got {value!r}")
     v = float(value)
@@ -459,14 +461,18 @@ def check_number(name: str, value: Any, lo: float | None = None, hi: float | Non
         raise ValueError(f"{name} must be finite, got {value!r}")
     if lo is not None and (v <= lo if strict_lo else v < lo):
         raise ValueError(f"{name} must be {'>' if strict_lo else '>='} {lo}, got {value!r}")
-    if hi is not None and v > hi and not math.isinf(v):
-        raise ValueError(f"{name} must be <= {hi}, got {value!r}")
+    if hi is not None and (v >= hi if strict_hi else v > hi) and not math.isinf(v):
+        raise ValueError(f"{name} must be {'<' if strict_hi else '<='} {hi}, got {value!r}")
     return v
 
 
 def _check(group: str, name: str, value: Any, lo: float | None = 0.0, hi: float | None = None,
-           strict_lo: bool = True, allow_inf: bool = False) -> None:
-    check_number(f"{group}.{name}", value, lo, hi, strict_lo, allow_inf)
+           strict_lo: bool = True, allow_inf: bool = False, strict_hi: bool = False) -> None:
+    check_number(f"{group}.{name}", value, lo, hi, strict_lo, allow_inf, strict_hi)
+
+
+#: ranges open at the top too: an inclined thrust needs 0 < gamma < 90
+_OPEN_ABOVE = frozenset({"magnet.thrust_angle_deg"})
 
 
 def validate(p: TrainParams) -> None:
@@ -496,13 +502,12 @@ def validate(p: TrainParams) -> None:
                 if not isinstance(value, (bool, np.bool_)):
                     raise TypeError(f"{key} must be a bool, got {value!r}")
                 continue
-            if key == "magnet.thrust_angle_deg" and isinstance(value, (int, float)) and value >= 90.0:
-                raise ValueError(f"{key} must be < 90 (the thrust must be inclined), got {value!r}")
             values = value if isinstance(value, tuple) else (value,)
             for item in values:
                 if key in ranges:
                     lo, hi, strict = ranges[key]
-                    _check(group.name, f.name, item, lo, hi, strict_lo=strict)
+                    _check(group.name, f.name, item, lo, hi, strict_lo=strict,
+                           strict_hi=key in _OPEN_ABOVE)
                 elif key == "track.curve_radius_m":
                     _check(group.name, f.name, item, lo=p.track.curve_b_m + 1.0, allow_inf=True)
                 elif key == "loco.coupler_height_m":
