@@ -253,6 +253,17 @@ class BestFixed(BasePolicy):
 SLIP_V_EPS_M_S = 0.05
 #: the slip controller never aims above this relative slip (below the lock-up rule's 0.5)
 MAX_SLIP_TARGET = 0.4
+#: weight of the newest step in the running mean of the torque that the low-speed hold
+#: freezes (0.1 per 0.1 s control step: a mean over about the last second)
+HOLD_AVERAGE_WEIGHT = 0.1
+#: below the hold speed a train that slows less than this, m/s^2, is creeping: its held
+#: torque rises at STOP_RAMP_NM_S until it stops
+CREEP_DECEL_M_S2 = 0.05
+STOP_RAMP_NM_S = 200.0
+#: a slide begins when an axle's slip passes this many set points (the torque memory)
+SLIDE_RATIO = 2.0
+#: the env's control step, s (the default `dt`): the torque memory's probe per step
+CONTROL_STEP_S = 0.1
 
 
 def measured_slip(v: np.ndarray, wheel_speed: np.ndarray) -> np.ndarray:
@@ -264,25 +275,44 @@ def measured_slip(v: np.ndarray, wheel_speed: np.ndarray) -> np.ndarray:
 class SlipController(BasePolicy):
     """Wheel-slide protection on what a locomotive measures, one torque per axle.
 
-    Reads the `sensors` observation: the slip of each wheel is estimated from its measured
-    circumferential speed and the ground-speed sensor (:func:`measured_slip`); each axle's
-    torque follows the incremental law ``cmd = T_meas + gain clip((s* - s) / s*, -3, 1)`` on
-    its more slipping wheel, so with little slip the torque ramps up at the actuator's rate
-    and past the set point it backs off in proportion. At low speed the set point is a slip
-    velocity of at least `min_slip_speed_m_s` (s* >= u_min / V), as wheel-slide protection
-    does: there the relative slip is noisy and the adhesion peak lies at large slips. The magnet is lowered (and kept down)
-    when the device is fitted and the slope is at least `magnet_slope_permille`, or an axle
-    reaches the set point, or the stop projected from the measured deceleration would not
-    fit in the distance left. The defaults are tuned on the training distribution
-    (`minebrake tune-slip`, docs/benchmark.md).
+    Reads the `sensors` observation and keeps, per train, what a wheel-slide protection unit
+    keeps between control steps:
+
+    * **Ground-speed calibration.** While both axles brake with less than
+      `calibrate_below_nm` the wheels roll (slip under 0.1 %), so the mean wheel speed is the
+      true speed; the gain that maps the ground-speed sensor onto it is averaged over those
+      steps and corrects the sensor from then on (a Doppler sensor's bias, up to a few %).
+    * **Slip estimate.** Per wheel (:func:`measured_slip` on the corrected speed), low-pass
+      filtered with weight `slip_filter` on the newest step (the speed noise).
+    * **Torque law.** Each axle follows ``cmd = T_meas + gain clip((s* - s) / s*, -3, 1)`` on
+      its more slipping wheel: with little slip the torque ramps at the actuator's rate, past
+      the set point it backs off in proportion. At low speed the set point is a slip velocity
+      of at least `min_slip_speed_m_s` (s* >= u_min / V).
+    * **Torque memory.** When an axle's slip passes twice its set point (a slide), the
+      torque it began at, times `memory_share`, caps that axle's torque from then on; the
+      cap creeps up at `probe_rate_nm_s` to find a better rail. Past a falling-friction
+      peak (a dirty rail) the set point is unstable, and without the memory the axle cycles
+      between slide and release.
+    * **Low-speed hold.** Below `hold_speed_m_s` each axle's torque is frozen at
+      `hold_share` of its mean over the last second: the last metre needs little braking,
+      and there the speed noise swamps the slip, so pushing toward the peak only risks a
+      lock-up.
+    * **Magnet.** Lowered (and kept down) when the device is fitted and the slope is at
+      least `magnet_slope_permille`, or an axle reaches the set point, or the stop projected
+      from the measured deceleration would not fit in the distance left.
+
+    The defaults are tuned on the training distribution (`minebrake tune-slip`,
+    docs/benchmark.md).
     """
 
     #: the env settings it needs: the deployable observation, one torque per axle
     env_kwargs = {"observation": "sensors", "per_axle": True}
 
-    def __init__(self, slip_target: float = 0.03, gain_nm: float = 150.0,
+    def __init__(self, slip_target: float = 0.08, gain_nm: float = 250.0,
                  magnet_slope_permille: float = 5.0, *, min_slip_speed_m_s: float = 0.02,
-                 action_dim: int = 3,
+                 slip_filter: float = 1.0, hold_speed_m_s: float = 0.5,
+                 calibrate_below_nm: float = 300.0, hold_share: float = 1.0,
+                 memory_share: float = 0.9, probe_rate_nm_s: float = 100.0, action_dim: int = 3,
                  max_torque_nm: float = MAX_TORQUE_NM) -> None:
         super().__init__(action_dim)
         for name, v in (("slip_target", slip_target), ("gain_nm", gain_nm),
@@ -291,13 +321,28 @@ class SlipController(BasePolicy):
                 raise ValueError(f"{name} must be positive, got {v!r}")
         if not 0 < slip_target < LOCK_SLIP:
             raise ValueError(f"slip_target must be in (0, {LOCK_SLIP}), got {slip_target!r}")
+        if not (math.isfinite(slip_filter) and 0 < slip_filter <= 1):
+            raise ValueError(f"slip_filter must be in (0, 1], got {slip_filter!r}")
+        for name, v in (("hold_speed_m_s", hold_speed_m_s),
+                        ("calibrate_below_nm", calibrate_below_nm)):
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be >= 0, got {v!r}")
+        for name, v in (("hold_share", hold_share), ("memory_share", memory_share)):
+            if not (math.isfinite(v) and 0 < v <= 1):
+                raise ValueError(f"{name} must be in (0, 1], got {v!r}")
+        if not (math.isfinite(probe_rate_nm_s) and probe_rate_nm_s >= 0):
+            raise ValueError(f"probe_rate_nm_s must be >= 0, got {probe_rate_nm_s!r}")
         self.slip_target, self.gain_nm = float(slip_target), float(gain_nm)
         self.min_slip_speed = float(min_slip_speed_m_s)
+        self.slip_filter, self.hold_speed = float(slip_filter), float(hold_speed_m_s)
+        self.calibrate_below = float(calibrate_below_nm)
+        self.hold_share = float(hold_share)
+        self.memory_share, self.probe_rate = float(memory_share), float(probe_rate_nm_s)
         self.magnet_slope = float(magnet_slope_permille)
         self.max_torque_nm = float(max_torque_nm)
         self.name = "slip"
-        self._latched: np.ndarray = np.zeros(0, dtype=bool)
         self._dec = ObsDecoder(SENSOR_OBS_NAMES)
+        self.reset()
 
     def bind(self, env: Any) -> "SlipController":
         super().bind(env)
@@ -307,16 +352,65 @@ class SlipController(BasePolicy):
         return self
 
     def reset(self) -> None:
-        self._latched = np.zeros(0, dtype=bool)
+        self._state: dict[str, np.ndarray] = {}
 
-    def command_batch(self, slip: np.ndarray, torque: np.ndarray, v: np.ndarray,
-                      decel: np.ndarray, slope: np.ndarray, dist_left: np.ndarray,
-                      device: np.ndarray, latched: np.ndarray,
+    def _rows(self, b: int, starts: np.ndarray) -> dict[str, np.ndarray]:
+        """The per-train memory, (re)made for `b` trains; rows in `starts` begin afresh."""
+        st = self._state
+        if st.get("latched", np.zeros(0)).shape != (b,):
+            starts = np.ones(b, dtype=bool)
+            st.update(latched=np.zeros(b, bool), ws_sum=np.zeros(b), v_sum=np.zeros(b),
+                      calibrating=np.ones(b, bool), slip=np.zeros((b, 4)),
+                      cap=np.full((b, 2), np.inf), tq_avg=np.zeros((b, 2)),
+                      memory=np.full((b, 2), np.inf), sliding=np.zeros((b, 2), bool))
+        st["latched"][starts] = False
+        st["ws_sum"][starts] = 0.0
+        st["v_sum"][starts] = 0.0
+        st["calibrating"][starts] = True
+        st["slip"][starts] = np.nan
+        st["cap"][starts] = np.inf
+        st["tq_avg"][starts] = 0.0
+        st["memory"][starts] = np.inf
+        st["sliding"][starts] = False
+        return st
+
+    def update(self, obs: np.ndarray, starts: np.ndarray) -> dict[str, np.ndarray]:
+        """Advance the per-train memory by this step's observations (B, n_obs): the
+        decoded measurements, with ``slip`` the calibrated, filtered slip (B, 4)."""
+        m = self.sensed(obs)
+        st = self._rows(obs.shape[0], np.asarray(starts, dtype=bool))
+        self._estimate(m, st)
+        return m
+
+    def _estimate(self, m: dict[str, np.ndarray], st: dict[str, np.ndarray]) -> None:
+        """One step of the calibration and the slip filter on the memory `st` (updated in
+        place); corrects ``m["v"]`` and sets ``m["slip"]``."""
+        cal = st["calibrating"] & (m["torque"].max(axis=1) < self.calibrate_below)
+        st["calibrating"] = cal
+        st["ws_sum"][cal] += m["wheel_speed"][cal].mean(axis=1)
+        st["v_sum"][cal] += m["v"][cal]
+        gain = np.where(st["v_sum"] > 0.5, st["ws_sum"] / np.maximum(st["v_sum"], 1e-9), 1.0)
+        m["v"] = m["v"] * gain
+        raw = measured_slip(m["v"], m["wheel_speed"])
+        prev, a = st["slip"], self.slip_filter
+        st["slip"] = np.where(np.isnan(prev), raw, a * raw + (1.0 - a) * prev)
+        m["slip"] = st["slip"].copy()
+
+    def preview(self, obs: np.ndarray, b: int) -> np.ndarray:
+        """Train `b`'s slip (4,) that :meth:`update` would give for one more observation,
+        leaving the memory unchanged (the terminal observation of an episode that ended)."""
+        m = self.sensed(np.asarray(obs, dtype=float).reshape(1, -1))
+        self._estimate(m, {k: v[b:b + 1].copy() for k, v in self._state.items()})
+        return m["slip"][0]
+
+    def command_batch(self, m: Mapping[str, np.ndarray],
                       target: np.ndarray | float | None = None
                       ) -> tuple[np.ndarray, np.ndarray]:
-        """The law on a batch: slip (B,4), measured torque (B,2) -> (torque (B,2), magnet (B,)).
+        """The law on the measurements of :meth:`update` -> (torque (B,2), magnet (B,)).
 
         `target`: the slip set point, a scalar or per axle (B, 2); default `slip_target`."""
+        st = self._state
+        slip, torque, v = m["slip"], m["torque"], m["v"]
         s_axle = np.column_stack([slip[:, 0:2].max(axis=1), slip[:, 2:4].max(axis=1)])
         tgt = np.broadcast_to(self.slip_target if target is None else target, s_axle.shape)
         # at low speed the target is a slip velocity of at least min_slip_speed: the relative
@@ -325,19 +419,43 @@ class SlipController(BasePolicy):
         tgt_eff = np.minimum(np.maximum(tgt, self.min_slip_speed / V), MAX_SLIP_TARGET)
         err = np.clip((tgt_eff - s_axle) / tgt_eff, -3.0, 1.0)
         cmd = np.clip(torque + self.gain_nm * err, 0.0, self.max_torque_nm)
-        projected = v * v / (2.0 * np.maximum(decel, 1e-3))
-        want = (slope >= self.magnet_slope) | (s_axle >= tgt).any(axis=1) \
-            | (projected > 0.8 * dist_left)
-        mag = (latched | want) & device
+        # torque memory: a slide (slip past SLIDE_RATIO set points) remembers memory_share of
+        # the torque it began at; the torque then stays under that memory, which creeps up
+        # at probe_rate to find a better rail again (past a falling-friction peak the set
+        # point is unstable: without it the axle cycles between slide and release)
+        if self.memory_share < 1.0:
+            onset = (s_axle > SLIDE_RATIO * tgt_eff) & ~st["sliding"]
+            st["sliding"] = np.where(st["sliding"], s_axle > tgt_eff, onset)
+            st["memory"] = np.where(onset, self.memory_share * torque,
+                                    st["memory"] + self.probe_rate * CONTROL_STEP_S)
+            cmd = np.minimum(cmd, st["memory"])
+        # below the hold speed the torque is frozen at its recent mean: the slip loop rests
+        slow = (v < self.hold_speed)[:, None]
+        st["cap"] = np.where(slow, np.where(np.isinf(st["cap"]), self.hold_share * st["tq_avg"],
+                                            st["cap"]), np.inf)
+        st["tq_avg"] = np.where(slow, st["tq_avg"], st["tq_avg"] + HOLD_AVERAGE_WEIGHT
+                                * (torque - st["tq_avg"]))
+        # ... unless the train no longer slows: then the held torque rises (a creeping train
+        # is too slow for a lock-up; the model's brake torque fades below omega_eps)
+        creeping = slow & (m["decel"] < CREEP_DECEL_M_S2)[:, None] & ~np.isinf(st["cap"])
+        st["cap"] = np.where(creeping, np.minimum(st["cap"] + STOP_RAMP_NM_S * CONTROL_STEP_S,
+                                                  self.max_torque_nm), st["cap"])
+        cmd = np.where(slow, st["cap"], cmd)
+        projected = v * v / (2.0 * np.maximum(m["decel"], 1e-3))
+        want = (m["slope"] >= self.magnet_slope) | (s_axle >= tgt).any(axis=1) \
+            | (projected > 0.8 * m["dist_left"])
+        mag = (st["latched"] | want) & m["device"]
+        st["latched"] = mag.copy()
         return cmd, mag
 
     def sensed(self, obs: np.ndarray) -> dict[str, np.ndarray]:
-        """The quantities the law reads, decoded from a batch of `sensors` observations."""
+        """The quantities the law reads, decoded from a batch of `sensors` observations
+        (the slip here is the raw one, from the uncorrected ground speed)."""
         d = self._dec
         v = d.get(obs, "speed")
         ws = np.column_stack([d.get(obs, f"wheel_speed_{w}") for w in ("11", "12", "21", "22")])
         b = obs.shape[0]
-        return {"slip": measured_slip(v, ws),
+        return {"slip": measured_slip(v, ws), "wheel_speed": ws,
                 "torque": np.column_stack([d.get(obs, "torque_1"), d.get(obs, "torque_2")]),
                 "v": v, "decel": d.get(obs, "decel"), "slope": d.get(obs, "slope"),
                 "dist_left": d.get(obs, "distance_left"),
@@ -346,14 +464,7 @@ class SlipController(BasePolicy):
 
     def act_batch(self, obs: np.ndarray, episode_start: np.ndarray,
                   target: np.ndarray | None = None) -> np.ndarray:
-        b = obs.shape[0]
-        if self._latched.shape != (b,):
-            self._latched = np.zeros(b, dtype=bool)
-        self._latched[episode_start] = False
-        m = self.sensed(obs)
-        cmd, mag = self.command_batch(m["slip"], m["torque"], m["v"], m["decel"], m["slope"],
-                                      m["dist_left"], m["device"], self._latched, target)
-        self._latched = mag.copy()
+        cmd, mag = self.command_batch(self.update(obs, episode_start), target)
         return encode(cmd, mag, self.action_dim, self.max_torque_nm)
 
 

@@ -24,16 +24,23 @@ from gymnasium import spaces
 
 from envs.observation import SENSOR_OBS_NAMES
 
-from .baselines import ObsDecoder, SlipController
+from .baselines import ObsDecoder, SlipController, encode
 
 #: the kind recorded in a model's meta (``controller``)
 CONTROLLER = "slip-setpoint"
-#: the learned slip targets lie in this range, log-uniformly over the action -1..1
-TARGET_RANGE = (0.005, 0.35)
+#: the learned slip targets lie in this range, log-uniformly over the action -1..1; its
+#: geometric centre (action 0, where PPO starts) is the slip controller's tuned set point 0.08
+TARGET_RANGE = (0.03, 0.2)
 #: control steps of history the policy sees (the current one included)
 STACK = 4
 #: the env settings the controller needs: what a locomotive measures, a torque per axle
 ENV_KWARGS = {"observation": "sensors", "per_axle": True}
+
+
+def controller_meta() -> dict[str, Any]:
+    """What a trained model's meta records of this controller: the action's meaning (the
+    target range) and the history length; loading checks them (:class:`LearnedSlipPolicy`)."""
+    return {"target_range": list(TARGET_RANGE), "stack": STACK}
 
 
 def targets_from_action(a: np.ndarray) -> np.ndarray:
@@ -65,31 +72,34 @@ class SetpointCore:
     def action_space(self) -> spaces.Box:
         return spaces.Box(-1.0, 1.0, (2,), np.float32)
 
-    def feature(self, obs: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def feature(obs: np.ndarray, slip: np.ndarray) -> np.ndarray:
         """One step's features: the observation and the estimated slip of each wheel."""
-        slip = self.slip.sensed(obs)["slip"]
-        return np.concatenate([obs, np.clip(slip, -2.0, 2.0)], axis=1).astype(np.float32)
+        return np.concatenate([obs, np.clip(slip, -2.0, 2.0)], axis=-1).astype(np.float32)
 
     def observe(self, obs: np.ndarray, starts: np.ndarray) -> np.ndarray:
-        """Push this step's features; rows that start an episode fill their history with
-        them. Returns the stacked features (n, stack * n_feat), oldest first."""
-        f = self.feature(obs)
+        """Advance the inner loop's memory and push this step's features; rows that start an
+        episode fill their history with them. Returns the stacked features
+        (n, stack * n_feat), oldest first."""
+        st = np.asarray(starts, dtype=bool)
+        self._meas = self.slip.update(np.asarray(obs, dtype=float), st)
+        f = self.feature(obs, self._meas["slip"])
         self.hist[:, :-1] = self.hist[:, 1:]
         self.hist[:, -1] = f
-        st = np.asarray(starts, dtype=bool)
         self.hist[st] = f[st][:, None, :]
         return self.hist.reshape(self.n, -1).copy()
 
     def peek(self, b: int, obs: np.ndarray) -> np.ndarray:
-        """Row `b`'s stacked features with `obs` pushed, leaving the history unchanged (the
-        terminal observation of an episode that ended)."""
-        h = np.concatenate([self.hist[b, 1:], self.feature(obs[None])], axis=0)
-        return h.reshape(-1)
+        """Row `b`'s stacked features with `obs` pushed, leaving the history and the inner
+        loop unchanged (the terminal observation of an episode that ended)."""
+        f = self.feature(np.asarray(obs)[None], self.slip.preview(obs, b)[None])
+        return np.concatenate([self.hist[b, 1:], f], axis=0).reshape(-1)
 
-    def act(self, obs: np.ndarray, action: np.ndarray, starts: np.ndarray) -> np.ndarray:
-        """Env actions (n, 3): the slip controller driving each axle to its learned target."""
-        return self.slip.act_batch(np.asarray(obs, dtype=np.float32), np.asarray(starts, bool),
-                                   targets_from_action(action))
+    def act(self, action: np.ndarray) -> np.ndarray:
+        """Env actions (n, 3): the slip controller driving each axle to its learned target,
+        on the measurements of the last :meth:`observe`."""
+        cmd, mag = self.slip.command_batch(self._meas, targets_from_action(action))
+        return encode(cmd, mag, 3, self.slip.max_torque_nm)
 
 
 try:
@@ -108,18 +118,13 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
         self.core = SetpointCore(venv.num_envs, stack=stack)
         super().__init__(venv, observation_space=self.core.observation_space,
                          action_space=self.core.action_space)
-        self._obs: np.ndarray | None = None
-        self._starts = np.ones(venv.num_envs, dtype=bool)
 
     def reset(self) -> np.ndarray:
         obs = self.venv.reset()
-        self._obs, self._starts = obs, np.ones(self.num_envs, dtype=bool)
-        return self.core.observe(obs, self._starts)
+        return self.core.observe(obs, np.ones(self.num_envs, dtype=bool))
 
     def step_async(self, actions: np.ndarray) -> None:
-        env_actions = self.core.act(self._obs, actions, self._starts)
-        self._starts = np.zeros(self.num_envs, dtype=bool)
-        self.venv.step_async(env_actions)
+        self.venv.step_async(self.core.act(actions))
 
     def step_wait(self) -> Any:
         obs, rewards, dones, infos = self.venv.step_wait()
@@ -127,8 +132,7 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
             term = infos[b].get("terminal_observation")
             if term is not None:
                 infos[b]["terminal_observation"] = self.core.peek(int(b), np.asarray(term))
-        self._obs, self._starts = obs, np.asarray(dones, dtype=bool).copy()
-        return self.core.observe(obs, self._starts), rewards, dones, infos
+        return self.core.observe(obs, np.asarray(dones, dtype=bool)), rewards, dones, infos
 
 
 class LearnedSlipPolicy:
@@ -144,6 +148,12 @@ class LearnedSlipPolicy:
         self.sb3, self.stack = sb3, int(stack)
         self.name = sb3.name
         self.meta = sb3.meta
+        for key, have in controller_meta().items():
+            saved = (self.meta or {}).get(key)
+            if saved is not None and saved != have:
+                raise ValueError(f"{self.name} was trained with {key} {saved}, this "
+                                 f"agents.learned has {have}: retrain it, or use the version "
+                                 f"of agents/learned.py it was trained with")
         self._core: SetpointCore | None = None
 
     def reset(self) -> None:
@@ -178,7 +188,7 @@ class LearnedSlipPolicy:
             starts = np.broadcast_to(np.asarray(episode_start, dtype=bool), (n,)).copy()
         feats = self._core.observe(batch, starts)
         a, _ = self.sb3.model.predict(self.sb3.normalize(feats), deterministic=deterministic)
-        act = self._core.act(batch, np.asarray(a).reshape(n, -1), starts)
+        act = self._core.act(np.asarray(a).reshape(n, -1))
         return (act[0] if single else act), state
 
     def __repr__(self) -> str:

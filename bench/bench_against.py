@@ -10,6 +10,7 @@ and batched (N = 64) steps/s of each and their ratio. Asserts nothing.
 
 from __future__ import annotations
 
+from machine import header  # noqa: E402  (bench/machine.py, beside this script)
 import argparse
 import os
 import re
@@ -32,6 +33,7 @@ def run_bench(tree: Path) -> dict[str, float]:
 
 
 def main() -> None:
+    print(header())
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("rev", nargs="?", default="204733d")
     ap.add_argument("--runs", type=int, default=3)

@@ -9,6 +9,7 @@ the magnet down on the randomized training distribution.
 
 from __future__ import annotations
 
+from machine import header  # noqa: E402  (bench/machine.py, beside this script)
 import argparse
 import os
 import time
@@ -81,6 +82,7 @@ def kernel_rate(seconds: float) -> float:
 
 
 def main() -> None:
+    print(header())
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=0.5, help="per measurement")
     ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds (median)")

@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+from machine import header  # noqa: E402  (bench/machine.py, beside this script)
 import os
 import time
 
@@ -48,6 +49,7 @@ def best_of(fn, repeats: int = 5) -> float:
 
 
 def main() -> None:
+    print(header())
     prog = PAPER_PROGRAMS["paper-stage2"]
     h = make_scenario("paper-stage2").params().numerics.dt_s
 

@@ -100,3 +100,40 @@ def test_the_readme_mass_table_is_what_mass_prints():
         assert cells[2].startswith(f"{data['best-fixed+load'][slope]['allowable_mass_t']:.1f}")
         assert cells[4].startswith(f"{data['best-fixed+magnet'][slope]['allowable_mass_t']:.1f}")
         assert cells[5] == f"{data['oracle'][slope]['allowable_mass_t']:.1f}"
+
+
+def _table(text: str, header_start: str) -> list[str]:
+    """The markdown table whose header row begins with `header_start`."""
+    at = text.index(header_start)
+    return [ln for ln in text[at:].split("\n\n")[0].splitlines() if ln.startswith("|")]
+
+
+def test_the_readme_benchmark_table_is_the_committed_compare_output():
+    """The README's benchmark headline is docs/results/headline.md, written by
+    `minebrake compare --model default --out docs/results` (bench/check_tables.py reruns it)."""
+    head = "| suite | feasible cases | learned"
+    committed = _table((REPO / "docs" / "results" / "headline.md").read_text(), head)
+    assert len(committed) == 2 + 6  # header, rule, five suites and all
+    assert _table((REPO / "README.md").read_text(), head) == committed
+
+
+def test_the_readme_deployable_mass_table_is_what_mass_prints():
+    """The README's allowable masses under deployable sensing against `minebrake mass --json`
+    (the shipped learned model, the slip controller and the bounds, device both ways)."""
+    import json
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-m", "train.cli", "mass", "--slopes", "10", "30", "40",
+                          "--policy", "best-fixed", "--policy", "best-fixed+magnet", "--policy",
+                          "slip", "--policy", "oracle", "--policy", "default", "--device", "both",
+                          "--json"], capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert res.returncode == 0, res.stderr
+    data = json.loads(res.stdout)
+    cols = ["best-fixed", "slip[no-device]", "learned-seed0[no-device]", "oracle[no-device]",
+            "best-fixed+magnet", "slip", "learned-seed0", "oracle"]
+    table = _table((REPO / "README.md").read_text(), "| slope | best-fixed (no device)")
+    assert len(table) == 2 + 3
+    for line in table[2:]:
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert cells[1:] == [f"{data[c][cells[0]]['allowable_mass_t']:.1f}" for c in cols]

@@ -73,7 +73,7 @@ def test_deployment_features_equal_the_training_features():
     for _ in range(30):
         assert np.allclose(mirror.observe(raw[None], np.array([start])), feats)
         a = rng.uniform(-1, 1, (1, 2)).astype(np.float32)
-        env_action = mirror.act(raw[None], a, np.array([start]))
+        env_action = mirror.act(a)
         start = False
         raw, *_ = env.step(env_action[0])
         feats, _, done, _ = venv.step(a)
@@ -97,6 +97,22 @@ def test_saved_meta_names_the_observation_and_a_wrong_env_is_refused(short_run):
     assert pol.env_kwargs["observation"] == "sensors"
     with pytest.raises(ValueError, match="sensors"):
         run_episode(pol, make_env("slope-25"), seed=0)  # the privileged `full` layout
+
+
+def test_a_model_of_another_target_range_is_refused(short_run, tmp_path):
+    import shutil
+
+    from agents.learned import TARGET_RANGE
+
+    meta_path = short_run.with_name(short_run.stem + "_meta.json")
+    meta = json.loads(meta_path.read_text())
+    assert meta["target_range"] == list(TARGET_RANGE)  # recorded by the training
+    for f in short_run.parent.glob(short_run.stem + "*"):
+        shutil.copy(f, tmp_path / f.name)
+    meta["target_range"] = [0.001, 0.9]
+    (tmp_path / meta_path.name).write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="target_range"):
+        load_policy(str(tmp_path / short_run.name))
 
 
 class _Random:

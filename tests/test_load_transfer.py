@@ -123,7 +123,7 @@ def test_no_cars_means_the_locomotive_alone():
     dt, x, v, torque = 1e-3, 0.0, 3.0, 0.0
     while v > 0.02:  # first-order lag, rate-limited, as the actuator model
         rate = (900.0 - torque) / ac.torque_lag_s
-        torque += dt * min(max(rate, -ac.torque_rate_nm_s), ac.torque_rate_nm_s)
+        torque += dt * min(max(rate, -ac.torque_release_rate_nm_s), ac.torque_rate_nm_s)
         v -= dt * (4 * torque / lo.wheel_radius_m + lo.rolling_resistance * lo.mass_kg * G0) / m
         x += dt * v
     assert tr.x[-1] == pytest.approx(x, rel=0.03)

@@ -103,7 +103,7 @@ def test_packed_slots_are_appended_at_the_end():
     assert p[P["rs1_start"]] == 8.0 + A_P and p[P["rs1_end"]] == 16.0 + A_P
     assert p[P["rs1_mu0"]] == wet.mu0 and p[P["rs1_kS"]] == wet.kS
     assert p[P["rs1_C_N13"]] == creep_coefficient(wet, TrainParams().loco.wheel_radius_m)
-    assert np.all(p[P["rs2_start"]:] == 0.0)
+    assert np.all(p[P["rs2_start"]:P["release_M"]] == 0.0)  # the unused section groups
 
 
 # -- the law under a wheel -----------------------------------------------------------------

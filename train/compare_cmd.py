@@ -27,7 +27,7 @@ SEEDS = (0, 1, 2)  # the training seeds of the shipped models
 BASELINES = ("slip", "best-fixed+magnet")
 #: what a comparison writes in OUT besides its run folder
 REPORTS = ("results.csv", "results.md", "results.json", "episodes.csv", "paired_stop.png",
-           "seeds.md")
+           "seeds.md", "headline.md")
 
 
 def shipped_model(seed: int) -> Path:
@@ -76,6 +76,44 @@ def seed_spread(summary: Mapping[str, Any], labels: list[str]) -> str:
         lk = [m["feasible_lockups"] for m in ms]
         rows.append(f"| {suite} | {len(ms)} | {_spread(s)} | {_spread(d, signed=True)} | "
                     f"{', '.join(str(x) for x in lk)} |")
+    return "\n".join(rows)
+
+
+def _pct(v: float | None, signed: bool = False) -> str:
+    return "-" if v is None else f"{100 * v:{'+.1f' if signed else '.1f'}} %"
+
+
+def _with_ci(v: float | None, ci: list[float] | None, signed: bool = False) -> str:
+    """'value % [lo, hi]' of a metric and its bootstrap interval."""
+    f = "+.1f" if signed else ".1f"
+    return _pct(v, signed) + (f" [{100 * ci[0]:{f}}, {100 * ci[1]:{f}}]" if v is not None and ci
+                              else "")
+
+
+def headline_table(summary: Mapping[str, Any], labels: list[str]) -> str:
+    """Markdown: the README's benchmark table - per suite the learned seeds' mean and range,
+    the slip controller and best-fixed+magnet with their intervals, and the lock-ups."""
+    rows = ["| suite | feasible cases | learned, {n} seeds: success (feasible) | learned: stop vs "
+            "oracle | slip: success | slip: stop vs oracle | best-fixed+magnet (privileged): "
+            "success / stop | lock-ups on feasible cases: learned (per seed) / slip |",
+            "|---|---|---|---|---|---|---|---|"]
+    n = 0
+    for suite, per in summary.items():
+        ms = [per[lab] for lab in labels if lab in per]
+        n = max(n, len(ms))
+        slip, best = per.get("slip", {}), per.get("best-fixed+magnet", {})
+        s = [100 * m["feasible_success_rate"] for m in ms if m["feasible_success_rate"] is not None]
+        d = [100 * m["paired_stop_ratio"] for m in ms if m["paired_stop_ratio"] is not None]
+        ref = next(iter(per.values()))
+        rows.append(
+            f"| {suite} | {ref['feasible_cases']} | {_spread(s)} | {_spread(d, signed=True)} | "
+            f"{_with_ci(slip.get('feasible_success_rate'), slip.get('feasible_success_ci'))} | "
+            f"{_with_ci(slip.get('paired_stop_ratio'), slip.get('paired_stop_ratio_ci'), True)} | "
+            f"{_pct(best.get('feasible_success_rate'))} / "
+            f"{_pct(best.get('paired_stop_ratio'), True)} | "
+            f"{', '.join(str(m['feasible_lockups']) for m in ms)} / "
+            f"{slip.get('feasible_lockups', '-')} |")
+    rows[0] = rows[0].format(n=n)
     return "\n".join(rows)
 
 
@@ -139,6 +177,10 @@ def run(args: argparse.Namespace) -> int:
     spread = seed_spread(summary, learned)
     paths["seeds"] = atomic_write(out / "seeds.md", "# The learned controller over its seeds\n\n"
                                   + spread + "\n")
+    paths["headline"] = atomic_write(
+        out / "headline.md", "# The benchmark headline (README.md)\n\n"
+        f"`minebrake compare{'' if args.model is None else ' --model ' + args.model}`: "
+        f"{args.cases} cases per suite.\n\n" + headline_table(summary, learned) + "\n")
     print()
     print(to_markdown(summary))
     print()

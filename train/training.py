@@ -356,14 +356,17 @@ def _new_meta(algo: str, hp: Mapping[str, Any], controller: str, scenario: Any, 
     """The meta of a new run: its id, settings (the learned controller's env settings on top
     of the yaml's), seed, target steps and the command that started it."""
     env_kwargs = dict(hp.get("env_kwargs") or {})
+    extra: dict[str, Any] = {}
     if controller != "direct":
-        from agents.learned import ENV_KWARGS
+        from agents.learned import ENV_KWARGS, controller_meta
 
         env_kwargs = {**env_kwargs, **ENV_KWARGS}
+        extra = controller_meta()
     total = int(timesteps if timesteps is not None else float(hp.get("n_timesteps", 200_000)))
     return {"run_id": uuid.uuid4().hex, "algo": algo, "env_id": ENV_ID, "env_kwargs": env_kwargs,
             "observation": env_kwargs.get("observation", "full"), "controller": controller,
-            "scenario": scenario, "seed": seed, "n_envs": int(n_envs or hp.get("n_envs", 8)),
+            **extra, "scenario": scenario, "seed": seed,
+            "n_envs": int(n_envs or hp.get("n_envs", 8)),
             "timesteps": total, "command": _command(), "created": _now()}
 
 

@@ -1,7 +1,8 @@
 """`minebrake tune-slip`: tune the wheel-slide-protection baseline on the training distribution.
 
 The slip controller is the anchor a learned controller must beat, so it is tuned in good
-faith: a grid over its set point, gain and low-speed slip-velocity floor, each setting run on
+faith: a grid over its set point, gain, slip filter, low-speed hold and torque memory, each
+setting run on
 the same oracle-feasible cases drawn from the training distribution (``DEFAULT_RANDOMIZATION``,
 generator seed 0: the training side of the seed space, apart from the benchmark's), on the
 `sensors` observation with its default noise. The best setting has the highest success
@@ -18,9 +19,11 @@ from typing import Any
 
 import numpy as np
 
-TARGETS = (0.02, 0.03, 0.05, 0.08)
-GAINS = (100.0, 150.0, 250.0)
-FLOORS = (0.02, 0.03, 0.05)
+TARGETS = (0.04, 0.05, 0.06, 0.08)
+GAINS = (150.0, 250.0)
+FILTERS = (1.0, 0.6)
+HOLDS = (0.5, 1.0)
+MEMORIES = (1.0, 0.9)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -28,6 +31,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cases", type=int, default=100,
                    help="training-distribution draws (the feasible ones are used; default 100)")
     p.add_argument("--seed", type=int, default=0, help="generator seed of the draws (default 0)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -44,7 +48,8 @@ def tuning_cases(n: int, seed: int) -> list[dict[str, Any]]:
 
 
 def score(params: dict[str, float], cases: list[dict[str, Any]]) -> dict[str, float]:
-    """Success rate and mean stop distance (distance run where it did not stop) of one setting."""
+    """Success rate and mean stop distance (distance run where it did not stop) of one setting
+    (the ground-speed calibration stays at the controller's default)."""
     from agents.baselines import SlipController
     from envs.mine_train_env import MineTrainBrakingEnv
 
@@ -60,24 +65,33 @@ def score(params: dict[str, float], cases: list[dict[str, Any]]) -> dict[str, fl
     return {"success_rate": ok / max(len(cases), 1), "mean_stop_distance_m": float(np.mean(dist))}
 
 
+def _score_task(task: tuple[dict[str, float], list[dict[str, Any]]]) -> dict[str, float]:
+    return score(*task)
+
+
 def run(args: argparse.Namespace) -> int:
     if args.cases < 1:
         raise ValueError(f"--cases must be >= 1, got {args.cases}")
     cases = tuning_cases(args.cases, args.seed)
-    rows = []
-    for target, gain, floor in itertools.product(TARGETS, GAINS, FLOORS):
-        params = {"slip_target": target, "gain_nm": gain, "min_slip_speed_m_s": floor}
-        rows.append({**params, **score(params, cases)})
+    from .sweep import parallel_map
+
+    grid = [{"slip_target": t, "gain_nm": g, "slip_filter": f, "hold_speed_m_s": h,
+             "memory_share": m}
+            for t, g, f, h, m in itertools.product(TARGETS, GAINS, FILTERS, HOLDS, MEMORIES)]
+    scores = parallel_map(_score_task, [(params, cases) for params in grid], workers=args.workers)
+    rows = [{**params, **sc} for params, sc in zip(grid, scores)]
     rows.sort(key=lambda r: (-r["success_rate"], r["mean_stop_distance_m"]))
     if args.json:
         print(json.dumps({"cases": len(cases), "best": rows[0], "rows": rows}, indent=1))
         return 0
     print(f"slip controller on {len(cases)} feasible training-distribution cases "
           f"(of {args.cases} draws, seed {args.seed}), sensors observation, per axle")
-    print("| slip target | gain N m | slip-velocity floor m/s | success | mean stop m |")
-    print("|---|---|---|---|---|")
+    print("| slip target | gain N m | slip filter | hold below m/s | torque memory | success | "
+          "mean stop m |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['slip_target']:g} | {r['gain_nm']:g} | {r['min_slip_speed_m_s']:g} | "
-              f"{100 * r['success_rate']:.1f} % | {r['mean_stop_distance_m']:.2f} |")
+        print(f"| {r['slip_target']:g} | {r['gain_nm']:g} | {r['slip_filter']:g} | "
+              f"{r['hold_speed_m_s']:g} | {r['memory_share']:g} | {100 * r['success_rate']:.1f} % | "
+              f"{r['mean_stop_distance_m']:.2f} |")
     print(f"best: {rows[0]}")
     return 0

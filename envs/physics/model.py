@@ -40,7 +40,7 @@ from .params import (
     P_a_p, P_b_c, P_b_cy, P_b_cz, P_b_oy, P_b_oz, P_b_p, P_b_phi1, P_b_phi2, P_b_x, P_b_xm, P_b_y,
     P_b_z, P_c_c, P_c_cy, P_c_cz, P_c_oy, P_c_oz, P_c_phi1, P_c_phi2, P_c_x, P_c_xm, P_c_y, P_c_z,
     P_cos_a, P_g, P_inv_R, P_kA, P_kS, P_m_b, P_m_bz, P_m_c, P_m_loco, P_m_m, P_m_oy, P_m_oz,
-    P_m_w, P_mu0, P_omega_eps, P_r, P_rate_M, P_share, P_sin_a, P_sin_s, P_t_low, P_t_raise,
+    P_m_w, P_mu0, P_omega_eps, P_r, P_rate_M, P_release_M, P_share, P_sin_a, P_sin_s, P_t_low, P_t_raise,
     P_tau_M, P_v_eps, P_v_fric, P_w_R, P_w_v, P_w_x, P_d_ab, P_d_c, P_k_re, P_m_cl,
     P_n_rs, P_rs_edge, P_rs1_start, RS_STRIDE,
 )
@@ -370,7 +370,7 @@ def evaluate(s: np.ndarray, Mcmd: np.ndarray, mag: np.ndarray, p: np.ndarray,
     for i in range(2):
         target = min(max(Mcmd[i], 0.0), p[P_M_max])
         rate = (target - s[IM + i]) / p[P_tau_M]
-        act[i] = min(max(rate, -p[P_rate_M]), p[P_rate_M])
+        act[i] = min(max(rate, -p[P_release_M]), p[P_rate_M])
     for k in range(4):
         lam = s[ILAM + k]
         if mag[k] > 0.0:

@@ -183,6 +183,9 @@ class Actuators:
 
     torque_lag_s: float = 0.10  #: first-order lag of the braking torque, s
     torque_rate_nm_s: float = 600.0  #: rate limit of the per-wheel torque, N m/s (Fig. 3a: 2 s)
+    #: rate limit of a torque reduction, N m/s: the motor's braking current is cut far faster
+    #: than the braking program applies it (wheel-slide protection relies on it)
+    torque_release_rate_nm_s: float = 6000.0
     max_torque_nm: float = 2500.0  #: largest per-wheel braking torque, N m
     motor_share: float = 1.0  #: share of the torque from the motor (on the gear); rest: shoe brake
     omega_eps_rad_s: float = 0.05  #: regularisation of the friction-type brake torque, rad/s
@@ -340,7 +343,9 @@ P_rs3_B = 92
 P_rs3_kA = 93
 P_rs3_kS = 94
 P_rs3_C_N13 = 95
-NP = 96
+# appended after the rail sections (no earlier slot moves): the torque's release rate
+P_release_M = 96
+NP = 97
 #: slots from one section's group to the next (section j starts at P_rs1_start + j RS_STRIDE)
 RS_STRIDE = P_rs2_start - P_rs1_start
 _NAMES = (
@@ -355,11 +360,12 @@ _NAMES = (
     "rs1_start", "rs1_end", "rs1_mu0", "rs1_A", "rs1_B", "rs1_kA", "rs1_kS", "rs1_C_N13",
     "rs2_start", "rs2_end", "rs2_mu0", "rs2_A", "rs2_B", "rs2_kA", "rs2_kS", "rs2_C_N13",
     "rs3_start", "rs3_end", "rs3_mu0", "rs3_A", "rs3_B", "rs3_kA", "rs3_kS", "rs3_C_N13",
+    "release_M",
 )
 P = {name: i for i, name in enumerate(_NAMES)}
 assert all(globals()[f"P_{n}"] == i for n, i in P.items()) and len(P) == NP
 assert P_rs3_start == P_rs1_start + 2 * RS_STRIDE
-assert NP == P_rs1_start + MAX_RAIL_SECTIONS * RS_STRIDE
+assert P_release_M == P_rs1_start + MAX_RAIL_SECTIONS * RS_STRIDE and NP == P_release_M + 1
 
 
 def curve_resistance(track: Track) -> float:
@@ -416,7 +422,8 @@ def pack(p: TrainParams) -> np.ndarray:
         c_cz=cpl * ca.coupler_vert_stiffness_n_m, b_cz=cpl * ca.coupler_vert_damping_ns_m,
         c_cy=cpl * ca.coupler_lat_stiffness_n_m, b_cy=cpl * ca.coupler_lat_damping_ns_m,
         mu0=ad.mu0, A=ad.A, B=ad.B, kA=ad.kA, kS=ad.kS, C_N13=creep_coefficient(ad, lo.wheel_radius_m),
-        tau_M=ac.torque_lag_s, rate_M=ac.torque_rate_nm_s, M_max=ac.max_torque_nm,
+        tau_M=ac.torque_lag_s, rate_M=ac.torque_rate_nm_s,
+        release_M=ac.torque_release_rate_nm_s, M_max=ac.max_torque_nm,
         share=ac.motor_share, omega_eps=ac.omega_eps_rad_s,
         v_eps=nu.v_eps_m_s, v_fric=nu.v_fric_m_s, v_stop=nu.v_stop_m_s, m_loco=m_loco,
         d_ab=tf * (lo.cg_height_m - lo.wheel_radius_m), d_c=tf * (lo.cg_height_m - lo.coupler_height_m),

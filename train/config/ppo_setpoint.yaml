@@ -17,9 +17,11 @@ MineTrainBraking-v0:
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
-  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-0.5)"
-  # a larger reward for the margin left to the 40 m mark pulls the targets toward the peak
-  env_kwargs: "dict(reward_weights=dict(stop_margin=100.0))"
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-1.0)"
+  # a larger reward for the margin left to the 40 m mark pulls the targets toward the peak,
+  # a larger lock-up penalty keeps them off the far side of it;
+  # the default randomization, with masses from 0 t (a locomotive alone) instead of 20 t
+  env_kwargs: "dict(reward_weights=dict(stop_margin=100.0, lock=100.0), randomize=dict(slope_permille=(0.0, 50.0), mass_t=(0.0, 250.0), rail=['dry', 'wet', 'dirty', 'sanded'], speed_m_s=(1.5, 4.5), device_available=[True, True, True, False]))"
   eval_freq: 50000
   torch_threads: 1
   numba_threads: 1

@@ -1,0 +1,128 @@
+"""The wheel-slide protection: the torque actuator's fast release, the slip controller's
+ground-speed calibration, low-speed hold and memory (issue 11)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.baselines import SlipController, encode
+from envs.physics.batch import TrainBatch
+from envs.physics.measure import MI
+from envs.physics.params import validate
+from envs.scenarios import make_scenario
+from train.evaluation import make_env
+
+
+def _torque_after_release(release_nm_s: float) -> tuple[float, float]:
+    """Torque of axle 1 after 3 s at a 1000 N m command, and 0.1 s after the command drops to 0."""
+    params = make_scenario("slope-20").params().replace(
+        actuators={"torque_release_rate_nm_s": release_nm_s})
+    batch = TrainBatch(1)
+    batch.reset_row(0, batch.pack(params), 3.0)
+    active = np.ones(1, dtype=bool)
+    batch.torque_cmd[0] = 1000.0
+    batch.advance(active, 2e-3, 1500)
+    held = float(batch.meas[0, MI["torque_1"]])
+    batch.torque_cmd[0] = 0.0
+    batch.advance(active, 2e-3, 50)
+    return held, float(batch.meas[0, MI["torque_1"]])
+
+
+def test_torque_falls_at_the_release_rate_and_rises_at_the_program_rate():
+    held, fast = _torque_after_release(6000.0)
+    assert held == pytest.approx(1000.0, rel=1e-3)
+    # 6000 N m/s down to 600 N m (where the 0.1 s lag takes over), then the lag: about 430
+    assert 380.0 < fast < 480.0
+    _, slow = _torque_after_release(600.0)  # the application rate both ways
+    assert slow == pytest.approx(940.0, abs=2.0)
+
+
+def test_release_rate_is_validated():
+    with pytest.raises(ValueError, match="torque_release_rate_nm_s"):
+        validate(make_scenario("slope-20").params().replace(
+            actuators={"torque_release_rate_nm_s": -1.0}))
+
+
+def _episode_memory(bias: float, **kwargs) -> tuple[list[dict], list[float]]:
+    """The slip controller's decoded measurements at every step of one biased episode, and
+    the true speeds."""
+    pol = SlipController(**kwargs)
+    env = make_env("slope-20", sensor_noise=0.0, speed_sensor_bias=bias, **pol.env_kwargs)
+    obs, _ = env.reset(seed=0)
+    pol.bind(env)
+    seen, true_v, start = [], [], True
+    while True:
+        m = pol.update(obs[None], np.array([start]))
+        cmd, mag = pol.command_batch(m)
+        seen.append({k: np.array(v, copy=True) for k, v in m.items()} | {"cmd": cmd.copy()})
+        true_v.append(float(env.unwrapped.sim.measurements[MI["v"]]))
+        start = False
+        obs, _, term, trunc, _ = env.step(encode(cmd, mag, 3, pol.max_torque_nm)[0])
+        if term or trunc:
+            return seen, true_v
+
+
+def test_ground_speed_calibration_removes_a_sensor_bias():
+    seen, true_v = _episode_memory(0.03)
+    seen_raw, _ = _episode_memory(0.03, calibrate_below_nm=0.0)
+    k = 10  # 1 s in: the torque is past the calibration level, the gain is frozen
+    assert seen[k]["torque"].max() > 300.0
+    assert seen[k]["v"][0] == pytest.approx(true_v[k], rel=2e-3)
+    assert seen_raw[k]["v"][0] == pytest.approx(1.03 * true_v[k], rel=2e-3)
+    # the uncorrected reading makes a rolling wheel look 3 % slipped; the corrected one not
+    assert abs(seen[k]["slip"].max()) < 0.01 < seen_raw[k]["slip"].min()
+
+
+def test_low_speed_hold_freezes_the_torque():
+    seen, true_v = _episode_memory(0.0, hold_speed_m_s=1.0)
+    slow = [s for s in seen if s["v"][0] < 1.0]
+    assert len(slow) > 3
+    cmds = np.array([s["cmd"][0] for s in slow])
+    assert np.all(cmds == cmds[0]) and cmds[0].min() > 0.0
+
+
+def test_preview_leaves_the_memory_unchanged():
+    pol = SlipController()
+    env = make_env("slope-20", **pol.env_kwargs)
+    obs, _ = env.reset(seed=1)
+    pol.update(obs[None], np.array([True]))
+    obs, *_ = env.step(env.action_space.sample() * 0.0)
+    before = {k: v.copy() for k, v in pol._state.items()}
+    ahead = pol.preview(obs, 0)
+    assert all(np.array_equal(before[k], pol._state[k], equal_nan=True) for k in before)
+    assert np.allclose(ahead, pol.update(obs[None], np.array([False]))["slip"][0])
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    ({"slip_filter": 0.0}, "slip_filter"), ({"slip_filter": 1.5}, "slip_filter"),
+    ({"hold_speed_m_s": -0.1}, "hold_speed_m_s"),
+    ({"calibrate_below_nm": float("nan")}, "calibrate_below_nm"),
+    ({"hold_share": 0.0}, "hold_share"), ({"memory_share": 1.2}, "memory_share"),
+    ({"probe_rate_nm_s": -5.0}, "probe_rate_nm_s"),
+])
+def test_bad_settings_name_the_setting(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        SlipController(**kwargs)
+
+
+def test_torque_memory_caps_the_torque_after_a_slide():
+    pol = SlipController(memory_share=0.9, probe_rate_nm_s=100.0, hold_speed_m_s=0.0)
+    st = pol._rows(1, np.array([True]))
+    base = {"torque": np.array([[1500.0, 1200.0]]), "v": np.array([3.0]),
+            "decel": np.array([1.0]), "slope": np.array([20.0]), "dist_left": np.array([30.0]),
+            "device": np.array([True])}
+    slide = dict(base, slip=np.array([[0.3, 0.3, 0.01, 0.01]]))  # axle 1 slides
+    pol.command_batch(slide)
+    assert st["memory"][0, 0] == pytest.approx(0.9 * 1500.0) and np.isinf(st["memory"][0, 1])
+    # recovered and well under the set point: the law asks for more torque, the memory caps it
+    calm = dict(base, slip=np.array([[0.001, 0.001, 0.001, 0.001]]),
+                torque=np.array([[1340.0, 1200.0]]))
+    cmd, _ = pol.command_batch(calm)
+    assert cmd[0, 0] == pytest.approx(0.9 * 1500.0 + 100.0 * 0.1)  # crept up one probe step
+    assert cmd[0, 1] > 1200.0  # the other axle is free
+    no_memory = SlipController(memory_share=1.0, hold_speed_m_s=0.0)
+    no_memory._rows(1, np.array([True]))
+    no_memory.command_batch(slide)
+    cmd_free, _ = no_memory.command_batch(calm)
+    assert cmd_free[0, 0] > cmd[0, 0]
