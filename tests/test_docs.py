@@ -137,3 +137,52 @@ def test_the_readme_deployable_mass_table_is_what_mass_prints():
     for line in table[2:]:
         cells = [c.strip() for c in line.strip("|").split("|")]
         assert cells[1:] == [f"{data[c][cells[0]]['allowable_mass_t']:.1f}" for c in cols]
+
+
+def _mass_json(*args: str) -> dict:
+    import json
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-m", "train.cli", "mass", "--slopes", "10", "30", "40",
+                          *args, "--json"], capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout)
+
+
+def _masses(cell: str) -> list[str]:
+    """'95.2 / 111.3 (+16.8 %) / 217.2 (+128 %)' -> ['95.2', '111.3', '217.2']."""
+    return [part.strip().split(" ")[0] for part in cell.split("/")]
+
+
+def test_the_mass_doc_results_table_is_what_mass_prints():
+    """docs/mass.md section 3: methodology and simulation, load transfer on and off."""
+    pols = ["--policy", "best-fixed", "--policy", "best-fixed+load", "--policy", "best-fixed+magnet"]
+    on = _mass_json(*pols, "--methodology")
+    off = _mass_json(*pols, "--load-transfer", "off")
+    table = _table((REPO / "docs" / "mass.md").read_text(), "| slope | methodology no device")
+    assert len(table) == 2 + 3
+    meth = ["methodology:no-device", "methodology:device-adhesion", "methodology:device-full"]
+    sim = ["best-fixed", "best-fixed+load", "best-fixed+magnet"]
+    for line in table[2:]:
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        s = cells[0]
+        assert _masses(cells[1]) == [f"{on[k][s]['allowable_mass_t']:.1f}" for k in meth]
+        assert _masses(cells[2]) == [f"{on[k][s]['allowable_mass_t']:.1f}" for k in sim]
+        assert _masses(cells[3]) == [f"{off[k][s]['allowable_mass_t']:.1f}" for k in sim]
+
+
+@pytest.mark.parametrize("gamma", ["30", "45", "60", "80"])
+def test_the_mass_doc_thrust_angle_table_is_what_mass_prints(gamma):
+    data = _mass_json("--policy", "best-fixed+magnet", "--policy", "best-fixed+load",
+                      "--thrust-angle", gamma)
+    table = _table((REPO / "docs" / "mass.md").read_text(), "| gamma, deg | pole friction")
+    rows = {c[0].split(" ")[0]: c for c in
+            ([x.strip() for x in ln.strip("|").split("|")] for ln in table[2:])}
+    cells = rows[gamma]
+    assert [c.split(" ")[0] for c in cells[2:5]] == \
+        [f"{data['best-fixed+magnet'][s]['allowable_mass_t']:.1f}" for s in ("10", "30", "40")]
+    load = [float(c.split(" ")[0]) for c in rows["extra"][2:5]]  # at the default 45 deg
+    got = [data["best-fixed+load"][s]["allowable_mass_t"] for s in ("10", "30", "40")]
+    # without pole-shoe braking gamma moves the allowable mass by at most 0.1 t
+    assert got == pytest.approx(load, abs=0.06 if gamma == "45" else 0.2)
