@@ -102,6 +102,44 @@ class SetpointCore:
         return encode(cmd, mag, 3, self.slip.max_torque_nm)
 
 
+class SensorRandomization:
+    """Training-time domain randomization of the sensors, per train and episode: an extra
+    noise std (scaled units, on the noisy channels, on top of the env's own) and a relative
+    ground-speed bias, each drawn uniformly from its range at every episode start. The
+    shipped controller is then evaluated on the env's sensors as they are."""
+
+    def __init__(self, n: int, noise: tuple[float, float] = (0.0, 0.0),
+                 speed_bias: tuple[float, float] = (0.0, 0.0), seed: int = 0) -> None:
+        from envs.observation import noise_std
+
+        for name, (lo, hi) in (("noise", noise), ("speed_bias", speed_bias)):
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise ValueError(f"sensor_randomization {name} must be a (lo, hi) range, "
+                                 f"got {(lo, hi)!r}")
+        if noise[0] < 0:
+            raise ValueError(f"sensor_randomization noise must be >= 0, got {noise!r}")
+        self.noise, self.speed_bias = tuple(map(float, noise)), tuple(map(float, speed_bias))
+        self.rng = np.random.default_rng(seed)
+        self.noisy = noise_std(SENSOR_OBS_NAMES, 1.0) > 0
+        self.speed = SENSOR_OBS_NAMES.index("speed")
+        self.std = np.zeros(n)
+        self.gain = np.ones(n)
+
+    def redraw(self, rows: np.ndarray) -> None:
+        rows = np.flatnonzero(rows) if np.asarray(rows).dtype == bool else np.asarray(rows)
+        self.std[rows] = self.rng.uniform(*self.noise, len(rows))
+        self.gain[rows] = 1.0 + self.rng.uniform(*self.speed_bias, len(rows))
+
+    def apply(self, obs: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """`obs` (B, n_obs) of trains `rows` (default all) as the randomized sensors read it."""
+        rows = np.arange(len(self.std)) if rows is None else np.asarray(rows)
+        out = np.array(obs, dtype=np.float32, copy=True)
+        out[:, self.speed] *= self.gain[rows]
+        extra = self.rng.standard_normal((len(rows), int(self.noisy.sum())))
+        out[:, self.noisy] += (self.std[rows][:, None] * extra).astype(np.float32)
+        return out
+
+
 try:
     from stable_baselines3.common.vec_env import VecEnvWrapper
 except ImportError:  # the rl extra is not installed: the controller cannot be trained here
@@ -114,14 +152,24 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
     Wraps a VecEnv of MineTrainBraking-v0 with ``observation="sensors"`` and
     ``per_axle=True`` (:data:`ENV_KWARGS`); observations are the stacked features."""
 
-    def __init__(self, venv: Any, stack: int = STACK) -> None:
+    def __init__(self, venv: Any, stack: int = STACK,
+                 sensor_randomization: Mapping[str, Any] | None = None, seed: int = 0) -> None:
         self.core = SetpointCore(venv.num_envs, stack=stack)
         super().__init__(venv, observation_space=self.core.observation_space,
                          action_space=self.core.action_space)
+        self.sensors = (SensorRandomization(venv.num_envs, **dict(sensor_randomization), seed=seed)
+                        if sensor_randomization else None)
+
+    def _read(self, obs: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        """The observations as the (randomized) sensors read them; new draws at starts."""
+        if self.sensors is None:
+            return obs
+        self.sensors.redraw(starts)
+        return self.sensors.apply(obs)
 
     def reset(self) -> np.ndarray:
-        obs = self.venv.reset()
-        return self.core.observe(obs, np.ones(self.num_envs, dtype=bool))
+        starts = np.ones(self.num_envs, dtype=bool)
+        return self.core.observe(self._read(self.venv.reset(), starts), starts)
 
     def step_async(self, actions: np.ndarray) -> None:
         self.venv.step_async(self.core.act(actions))
@@ -131,8 +179,12 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
         for b in np.flatnonzero(dones):
             term = infos[b].get("terminal_observation")
             if term is not None:
-                infos[b]["terminal_observation"] = self.core.peek(int(b), np.asarray(term))
-        return self.core.observe(obs, np.asarray(dones, dtype=bool)), rewards, dones, infos
+                term = np.asarray(term)
+                if self.sensors is not None:  # the ended episode's sensors
+                    term = self.sensors.apply(term[None], np.array([b]))[0]
+                infos[b]["terminal_observation"] = self.core.peek(int(b), term)
+        starts = np.asarray(dones, dtype=bool)
+        return self.core.observe(self._read(obs, starts), starts), rewards, dones, infos
 
 
 class LearnedSlipPolicy:

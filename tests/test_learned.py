@@ -81,18 +81,24 @@ def test_deployment_features_equal_the_training_features():
             break
 
 
+SENSORS_RANDOMIZED = {"noise": (0.0, 0.009), "speed_bias": (-0.03, 0.03)}
+
+
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("setpoint")
     path = train("ppo", 16_384, "slope-25", seed=0, n_envs=8, out=out, eval_freq=0,
                  progress_bar=False, controller="slip-setpoint",
-                 hyperparams={"n_steps": 256, "batch_size": 256})
+                 hyperparams={"n_steps": 256, "batch_size": 256,
+                              "sensor_randomization": SENSORS_RANDOMIZED})
     return path
 
 
 def test_saved_meta_names_the_observation_and_a_wrong_env_is_refused(short_run):
     meta = json.loads(short_run.with_name(short_run.stem + "_meta.json").read_text())
     assert meta["observation"] == "sensors" and meta["controller"] == "slip-setpoint"
+    # the training sensors were randomized (a yaml option), and the meta says how
+    assert meta["sensor_randomization"] == json.loads(json.dumps(SENSORS_RANDOMIZED))
     pol = load_policy(str(short_run))
     assert pol.env_kwargs["observation"] == "sensors"
     with pytest.raises(ValueError, match="sensors"):
@@ -154,3 +160,40 @@ def test_train_seeds_in_parallel(tmp_path, backend):
         meta = json.loads((out / f"seed{s}" / "final_model_meta.json").read_text())
         assert meta["seed"] == s and meta["timesteps_done"] >= 256
         assert f"seed {s}: saved model: " in res.stdout
+
+
+def _features(sensor_randomization=None, seed=0):
+    from agents.learned import SetpointVecEnv
+    from envs.sb3_vec import MineTrainBrakingSB3VecEnv
+
+    venv = MineTrainBrakingSB3VecEnv(num_envs=3, scenario="slope-20", sensor_noise=0.0,
+                                     **ENV_KWARGS)
+    venv.seed(seed)
+    w = SetpointVecEnv(venv, sensor_randomization=sensor_randomization, seed=seed)
+    return w, w.reset()
+
+
+def test_sensor_randomization_biases_and_noises_the_training_sensors():
+    from envs.observation import NOISY_CHANNELS, SENSOR_OBS_NAMES
+
+    n = len(SENSOR_OBS_NAMES) + 4
+    _, plain = _features()
+    _, biased = _features({"speed_bias": (0.03, 0.03)})
+    i = SENSOR_OBS_NAMES.index("speed")
+    assert np.allclose(biased[:, -n + i], 1.03 * plain[:, -n + i])  # the ground-speed sensor
+    assert np.array_equal(np.delete(biased[:, -n:-4], i, axis=1),
+                          np.delete(plain[:, -n:-4], i, axis=1))  # nothing else
+    w, noisy = _features({"noise": (0.01, 0.01)})
+    diff = (noisy - plain)[:, -n:-4]
+    on = [SENSOR_OBS_NAMES.index(c) for c in SENSOR_OBS_NAMES if c in NOISY_CHANNELS]
+    off = [j for j in range(len(SENSOR_OBS_NAMES)) if j not in on]
+    assert np.all(diff[:, off] == 0.0) and 0.003 < np.std(diff[:, on]) < 0.03
+    obs, *_ = w.step(np.zeros((3, 2), np.float32))  # steps on, with the draws of the episode
+    assert obs.shape == plain.shape and np.all(np.isfinite(obs))
+
+
+@pytest.mark.parametrize("bad", [{"noise": (0.01, 0.0)}, {"noise": (-0.01, 0.01)},
+                                 {"speed_bias": (float("nan"), 0.0)}])
+def test_bad_sensor_randomization_is_refused(bad):
+    with pytest.raises(ValueError, match="sensor_randomization"):
+        _features(bad)

@@ -56,7 +56,8 @@ from .run_folder import (_EVAL_PARTIAL, _read_meta, latest_state,  # noqa: F401 
 CONFIG_DIR = Path(__file__).with_name("config")
 #: keys of the yaml that are not algorithm constructor arguments
 _NON_ALGO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "env_kwargs", "eval_freq",
-                  "n_eval_envs", "checkpoint_freq", "torch_threads", "numba_threads")
+                  "n_eval_envs", "checkpoint_freq", "torch_threads", "numba_threads",
+                  "sensor_randomization")
 #: checkpoints per run unless asked for another number
 DEFAULT_CHECKPOINTS = 10
 class TrainingInterrupted(KeyboardInterrupt):
@@ -78,7 +79,7 @@ def load_hyperparams(algo: str, path: str | os.PathLike | None = None) -> dict[s
     if not isinstance(data, dict) or ENV_ID not in data:
         raise ValueError(f"{p}: expected a mapping with the key {ENV_ID!r}")
     hp = dict(data[ENV_ID])
-    for key in ("policy_kwargs", "normalize", "env_kwargs"):
+    for key in ("policy_kwargs", "normalize", "env_kwargs", "sensor_randomization"):
         if isinstance(hp.get(key), str):  # RL Zoo writes these as "dict(...)" strings
             hp[key] = eval(hp[key], {"__builtins__": {}}, {"dict": dict, "True": True,  # noqa: S307
                                                             "False": False})
@@ -127,7 +128,8 @@ def _now() -> str:
 # vector envs
 # ---------------------------------------------------------------------------
 def make_vec(n_envs: int, scenario: Any, seed: int, env_kwargs: Mapping[str, Any],
-             controller: str = "direct") -> Any:
+             controller: str = "direct",
+             sensor_randomization: Mapping[str, Any] | None = None) -> Any:
     """An SB3 VecEnv of `n_envs` trains: the native batched env through its SB3 adapter
     when `envs.sb3_vec` provides one, else a DummyVecEnv of single envs; with the
     ``slip-setpoint`` controller its actions are slip targets (`agents.learned`)."""
@@ -150,18 +152,23 @@ def make_vec(n_envs: int, scenario: Any, seed: int, env_kwargs: Mapping[str, Any
 
     if not _has_monitor(venv):
         venv = VecMonitor(venv)
-    return _wrap_controller(venv, controller)
+    return _wrap_controller(venv, controller, sensor_randomization, seed)
 
 
-def _wrap_controller(venv: Any, controller: str) -> Any:
-    """The VecEnv the learner sees: the env itself, or its slip-target wrapper."""
+def _wrap_controller(venv: Any, controller: str,
+                     sensor_randomization: Mapping[str, Any] | None = None,
+                     seed: int = 0) -> Any:
+    """The VecEnv the learner sees: the env itself, or its slip-target wrapper (with the
+    yaml's `sensor_randomization` of the training sensors, if any)."""
     if controller == "direct":
+        if sensor_randomization:
+            raise ValueError("sensor_randomization needs the slip-setpoint controller")
         return venv
     from agents.learned import CONTROLLER, SetpointVecEnv
 
     if controller != CONTROLLER:
         raise ValueError(f"controller must be 'direct' or {CONTROLLER!r}, got {controller!r}")
-    return SetpointVecEnv(venv)
+    return SetpointVecEnv(venv, sensor_randomization=sensor_randomization, seed=seed)
 
 
 def _has_monitor(venv: Any) -> bool:
@@ -361,7 +368,7 @@ def _new_meta(algo: str, hp: Mapping[str, Any], controller: str, scenario: Any, 
         from agents.learned import ENV_KWARGS, controller_meta
 
         env_kwargs = {**env_kwargs, **ENV_KWARGS}
-        extra = controller_meta()
+        extra = {**controller_meta(), "sensor_randomization": hp.get("sensor_randomization")}
     total = int(timesteps if timesteps is not None else float(hp.get("n_timesteps", 200_000)))
     return {"run_id": uuid.uuid4().hex, "algo": algo, "env_id": ENV_ID, "env_kwargs": env_kwargs,
             "observation": env_kwargs.get("observation", "full"), "controller": controller,
@@ -446,7 +453,8 @@ def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any 
         numba.set_num_threads(min(int(hp["numba_threads"]), numba.config.NUMBA_NUM_THREADS))
     set_random_seed(seed + done)  # a resumed run does not replay its first episodes
 
-    venv = make_vec(n_envs, scenario, seed + done, env_kwargs, controller)
+    venv = make_vec(n_envs, scenario, seed + done, env_kwargs, controller,
+                    hp.get("sensor_randomization"))
     norm = hp.get("normalize", True)
     norm_kw = dict(norm) if isinstance(norm, Mapping) else {"norm_obs": bool(norm),
                                                               "norm_reward": bool(norm)}

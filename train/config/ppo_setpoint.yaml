@@ -22,6 +22,11 @@ MineTrainBraking-v0:
   # a larger lock-up penalty keeps them off the far side of it;
   # the default randomization, with masses from 0 t (a locomotive alone) instead of 20 t
   env_kwargs: "dict(reward_weights=dict(stop_margin=100.0, lock=100.0), randomize=dict(slope_permille=(0.0, 50.0), mass_t=(0.0, 250.0), rail=['dry', 'wet', 'dirty', 'sanded'], speed_m_s=(1.5, 4.5), device_available=[True, True, True, False]))"
+  # optional domain randomization of the training sensors, per train and episode
+  # (agents.learned.SensorRandomization), e.g. extra speed noise up to 0.009 in scaled units
+  # (0.045 m/s on top of the env's 0.02 m/s) and a ground-speed bias of up to 3 % both ways:
+  #   sensor_randomization: "dict(noise=(0.0, 0.009), speed_bias=(-0.03, 0.03))"
+  # (tried for the shipped seeds: no better on the development set, docs/benchmark.md)
   eval_freq: 50000
   torch_threads: 1
   numba_threads: 1

@@ -1,0 +1,84 @@
+"""The development set: benchmark-like cases that never touch the benchmark. Prints figures.
+
+    python bench/dev_set.py SPEC [SPEC ...] [--cases 100]
+
+SPEC is a policy spec of `minebrake evaluate` (`slip`, `default`, a saved model's path).
+Each of the five suites of `train.benchmark` is drawn again, with its own draw rule, from
+``np.random.default_rng([777, k])`` (k: the suite's index) instead of the benchmark's seed
+sequence, so controller variants can be compared without choosing on the held-out cases
+(docs/benchmark.md). Per suite: success on the oracle-feasible cases, lock-ups and the mean
+paired stop against the oracle's kernel run, and the failed cases (index, end, distance,
+oracle distance).
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from machine import header  # noqa: E402  (bench/machine.py, beside this script)
+
+from train.benchmark import SUITES, _draw  # noqa: E402
+from envs.scenarios import make_scenario  # noqa: E402
+
+DEV_ENTROPY = 777
+
+
+def cases(n: int) -> list[tuple]:
+    out = []
+    for k, suite in enumerate(SUITES):
+        rng = np.random.default_rng([DEV_ENTROPY, k])
+        for i in range(n):
+            cfg, kw = _draw(suite, rng)
+            out.append((suite, i, make_scenario(cfg).config(), kw, int(rng.integers(2**31 - 1))))
+    return out
+
+
+def run(task: tuple) -> dict | None:
+    from agents.baselines import run_oracle_kernel
+    from agents.loading import load_policy
+    from train.evaluation import _policy_env_kwargs, make_env, run_episode
+
+    spec, (suite, i, cfg, kw, seed) = task
+    ref = run_oracle_kernel(make_scenario(cfg))
+    if not ref.success:
+        return None
+    pol = load_policy(spec)
+    env = make_env(cfg, **_policy_env_kwargs(pol, kw))
+    try:
+        ep, _ = run_episode(pol, env, seed)
+    finally:
+        env.close()
+    return {"suite": suite, "i": i, "ok": ep.success, "stop": ep.stop_distance_m,
+            "ref": ref.distance_m, "lock": ep.lock_time_share > 0, "end": ep.end_reason,
+            "dist": ep.distance_m}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("specs", nargs="+")
+    ap.add_argument("--cases", type=int, default=100, help="draws per suite (default 100)")
+    args = ap.parse_args()
+    print(header())
+    all_cases = cases(args.cases)
+    for spec in args.specs:
+        with mp.get_context("fork").Pool(2) as pool:
+            res = [r for r in pool.map(run, [(spec, c) for c in all_cases], chunksize=4) if r]
+        print(f"{spec}:")
+        for suite in (*SUITES, "all"):
+            rs = [r for r in res if suite in ("all", r["suite"])]
+            ok = sum(r["ok"] for r in rs)
+            paired = [r["stop"] / r["ref"] - 1 for r in rs if r["ok"]]
+            fails = "" if suite == "all" else [(r["i"], r["end"], round(r["dist"], 1),
+                                                round(r["ref"], 1)) for r in rs if not r["ok"]]
+            print(f"  {suite:10s} feasible {len(rs):3d}  success {100 * ok / len(rs):5.1f} %  "
+                  f"lock-ups {sum(r['lock'] for r in rs):2d}  stop vs oracle "
+                  f"{100 * np.mean(paired):+5.1f} %  {fails}")
+
+
+if __name__ == "__main__":
+    main()
