@@ -308,7 +308,7 @@ class SlipController(BasePolicy):
     #: the env settings it needs: the deployable observation, one torque per axle
     env_kwargs = {"observation": "sensors", "per_axle": True}
 
-    def __init__(self, slip_target: float = 0.08, gain_nm: float = 250.0,
+    def __init__(self, slip_target: float = 0.08, gain_nm: float = 150.0,
                  magnet_slope_permille: float = 5.0, *, min_slip_speed_m_s: float = 0.02,
                  slip_filter: float = 1.0, hold_speed_m_s: float = 0.5,
                  calibrate_below_nm: float = 300.0, hold_share: float = 1.0,

@@ -37,10 +37,30 @@ STACK = 4
 ENV_KWARGS = {"observation": "sensors", "per_axle": True}
 
 
+#: the inner loop's settings (SlipController arguments) that a model's meta records
+INNER_LOOP_SETTINGS = ("gain_nm", "magnet_slope_permille", "min_slip_speed_m_s", "slip_filter",
+                       "hold_speed_m_s", "calibrate_below_nm", "hold_share", "memory_share",
+                       "probe_rate_nm_s")
+
+
+def inner_loop_settings(slip: SlipController | None = None) -> dict[str, float]:
+    """The settings of the slip controller under the learned targets (default: its defaults)."""
+    s = slip or SlipController()
+    attrs = {"gain_nm": s.gain_nm, "magnet_slope_permille": s.magnet_slope,
+             "min_slip_speed_m_s": s.min_slip_speed, "slip_filter": s.slip_filter,
+             "hold_speed_m_s": s.hold_speed, "calibrate_below_nm": s.calibrate_below,
+             "hold_share": s.hold_share, "memory_share": s.memory_share,
+             "probe_rate_nm_s": s.probe_rate}
+    return {k: float(attrs[k]) for k in INNER_LOOP_SETTINGS}
+
+
 def controller_meta() -> dict[str, Any]:
     """What a trained model's meta records of this controller: the action's meaning (the
-    target range) and the history length; loading checks them (:class:`LearnedSlipPolicy`)."""
-    return {"target_range": list(TARGET_RANGE), "stack": STACK}
+    target range) and the history length, which loading checks, and the inner loop's
+    settings, which loading uses (:class:`LearnedSlipPolicy`): a model keeps the slip
+    controller it was trained on when the anchor's defaults move."""
+    return {"target_range": list(TARGET_RANGE), "stack": STACK,
+            "inner_loop": inner_loop_settings()}
 
 
 def targets_from_action(a: np.ndarray) -> np.ndarray:
@@ -200,7 +220,12 @@ class LearnedSlipPolicy:
         self.sb3, self.stack = sb3, int(stack)
         self.name = sb3.name
         self.meta = sb3.meta
-        for key, have in controller_meta().items():
+        self.inner_loop = dict((self.meta or {}).get("inner_loop") or {})
+        unknown = set(self.inner_loop) - set(INNER_LOOP_SETTINGS)
+        if unknown:
+            raise ValueError(f"{self.name}: unknown inner-loop settings {sorted(unknown)} in its meta")
+        for key in ("target_range", "stack"):
+            have = controller_meta()[key]
             saved = (self.meta or {}).get(key)
             if saved is not None and saved != have:
                 raise ValueError(f"{self.name} was trained with {key} {saved}, this "
@@ -231,7 +256,7 @@ class LearnedSlipPolicy:
         n = batch.shape[0]
         fresh = self._core is None or self._core.n != n
         if fresh:
-            self._core = SetpointCore(n, stack=self.stack)
+            self._core = SetpointCore(n, stack=self.stack, slip_kwargs=self.inner_loop)
         if fresh:
             starts = np.ones(n, dtype=bool)
         elif episode_start is None:

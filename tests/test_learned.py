@@ -197,3 +197,27 @@ def test_sensor_randomization_biases_and_noises_the_training_sensors():
 def test_bad_sensor_randomization_is_refused(bad):
     with pytest.raises(ValueError, match="sensor_randomization"):
         _features(bad)
+
+
+def test_a_model_keeps_the_inner_loop_it_was_trained_with(short_run, tmp_path):
+    import shutil
+
+    from agents.learned import inner_loop_settings
+
+    meta_path = short_run.with_name(short_run.stem + "_meta.json")
+    meta = json.loads(meta_path.read_text())
+    assert meta["inner_loop"] == inner_loop_settings()  # recorded by the training
+    for f in short_run.parent.glob(short_run.stem + "*"):
+        shutil.copy(f, tmp_path / f.name)
+    model = tmp_path / short_run.name
+    saved = tmp_path / meta_path.name
+    saved.write_text(json.dumps({**meta, "inner_loop": {**meta["inner_loop"],
+                                                        "hold_speed_m_s": 0.3}}))
+    pol = load_policy(str(model))
+    env = make_env("slope-25", **ENV_KWARGS)
+    obs, _ = env.reset(seed=0)
+    pol.predict(obs, episode_start=np.array([True]))
+    assert pol._core.slip.hold_speed == 0.3  # the meta's, not today's default
+    saved.write_text(json.dumps({**meta, "inner_loop": {"hold_speed": 0.3}}))
+    with pytest.raises(ValueError, match="hold_speed"):
+        load_policy(str(model))
