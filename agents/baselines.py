@@ -57,17 +57,18 @@ def torque_action(torque_nm: np.ndarray | float, max_torque_nm: float) -> np.nda
 
 
 def env_setting(env: Any, name: str, default: Any) -> Any:
-    """A constructor setting of a (possibly wrapped) MineTrainBraking env, else `default`."""
-    if env is None:
-        return default
-    u = getattr(env, "unwrapped", env)
-    for holder in (getattr(u, "setup", None), u, getattr(u, "config", None)):
-        if holder is None:
-            continue
-        if isinstance(holder, Mapping) and name in holder:
-            return holder[name]
-        if hasattr(holder, name):
-            return getattr(holder, name)
+    """A constructor setting of a (possibly wrapped) MineTrainBraking env, or of the env
+    inside an SB3 VecEnv (wrappers and the adapter: through ``.venv``), else `default`."""
+    u = None if env is None else getattr(env, "unwrapped", env)
+    while u is not None:
+        for holder in (getattr(u, "setup", None), u, getattr(u, "config", None)):
+            if holder is None:
+                continue
+            if isinstance(holder, Mapping) and name in holder:
+                return holder[name]
+            if hasattr(holder, name):
+                return getattr(holder, name)
+        u = getattr(u, "venv", None)
     return default
 
 
@@ -253,17 +254,24 @@ class BestFixed(BasePolicy):
 SLIP_V_EPS_M_S = 0.05
 #: the slip controller never aims above this relative slip (below the lock-up rule's 0.5)
 MAX_SLIP_TARGET = 0.4
-#: weight of the newest step in the running mean of the torque that the low-speed hold
-#: freezes (0.1 per 0.1 s control step: a mean over about the last second)
-HOLD_AVERAGE_WEIGHT = 0.1
+#: the low-speed hold freezes a running mean of the torque over about this long, s
+HOLD_AVERAGE_S = 1.0
 #: below the hold speed a train that slows less than this, m/s^2, is creeping: its held
 #: torque rises at STOP_RAMP_NM_S until it stops
 CREEP_DECEL_M_S2 = 0.05
 STOP_RAMP_NM_S = 200.0
 #: a slide begins when an axle's slip passes this many set points (the torque memory)
 SLIDE_RATIO = 2.0
-#: the env's control step, s (the default `dt`): the torque memory's probe per step
+#: the control step, s, until :meth:`SlipController.bind` reads the env's `dt` (its default)
 CONTROL_STEP_S = 0.1
+#: the per-train memory of the slip controller: field -> (shape per train, value at a start)
+MEMORY_FIELDS: dict[str, tuple[tuple[int, ...], Any]] = {
+    "latched": ((), False),  # the magnet is kept down
+    "calibrating": ((), True), "ws_sum": ((), 0.0), "v_sum": ((), 0.0),  # speed calibration
+    "slip": ((4,), np.nan),  # the filtered slip (NaN: no step yet)
+    "sliding": ((2,), False), "memory": ((2,), np.inf),  # the torque memory per axle
+    "tq_avg": ((2,), 0.0), "cap": ((2,), np.inf),  # the low-speed hold per axle
+}
 
 
 def measured_slip(v: np.ndarray, wheel_speed: np.ndarray) -> np.ndarray:
@@ -340,6 +348,7 @@ class SlipController(BasePolicy):
         self.memory_share, self.probe_rate = float(memory_share), float(probe_rate_nm_s)
         self.magnet_slope = float(magnet_slope_permille)
         self.max_torque_nm = float(max_torque_nm)
+        self.dt = CONTROL_STEP_S
         self.name = "slip"
         self._dec = ObsDecoder(SENSOR_OBS_NAMES)
         self.reset()
@@ -349,6 +358,7 @@ class SlipController(BasePolicy):
         names = env_obs_names(env)
         if names is not None:
             self._dec = ObsDecoder(names)
+        self.dt = float(env_setting(env, "dt", CONTROL_STEP_S))  # the rates are per second
         return self
 
     def reset(self) -> None:
@@ -358,20 +368,10 @@ class SlipController(BasePolicy):
         """The per-train memory, (re)made for `b` trains; rows in `starts` begin afresh."""
         st = self._state
         if st.get("latched", np.zeros(0)).shape != (b,):
-            starts = np.ones(b, dtype=bool)
-            st.update(latched=np.zeros(b, bool), ws_sum=np.zeros(b), v_sum=np.zeros(b),
-                      calibrating=np.ones(b, bool), slip=np.zeros((b, 4)),
-                      cap=np.full((b, 2), np.inf), tq_avg=np.zeros((b, 2)),
-                      memory=np.full((b, 2), np.inf), sliding=np.zeros((b, 2), bool))
-        st["latched"][starts] = False
-        st["ws_sum"][starts] = 0.0
-        st["v_sum"][starts] = 0.0
-        st["calibrating"][starts] = True
-        st["slip"][starts] = np.nan
-        st["cap"][starts] = np.inf
-        st["tq_avg"][starts] = 0.0
-        st["memory"][starts] = np.inf
-        st["sliding"][starts] = False
+            st.update({k: np.full((b, *shape), value)
+                       for k, (shape, value) in MEMORY_FIELDS.items()})
+        for k, (_, value) in MEMORY_FIELDS.items():
+            st[k][starts] = value
         return st
 
     def update(self, obs: np.ndarray, starts: np.ndarray) -> dict[str, np.ndarray]:
@@ -427,18 +427,18 @@ class SlipController(BasePolicy):
             onset = (s_axle > SLIDE_RATIO * tgt_eff) & ~st["sliding"]
             st["sliding"] = np.where(st["sliding"], s_axle > tgt_eff, onset)
             st["memory"] = np.where(onset, self.memory_share * torque,
-                                    st["memory"] + self.probe_rate * CONTROL_STEP_S)
+                                    st["memory"] + self.probe_rate * self.dt)
             cmd = np.minimum(cmd, st["memory"])
         # below the hold speed the torque is frozen at its recent mean: the slip loop rests
         slow = (v < self.hold_speed)[:, None]
         st["cap"] = np.where(slow, np.where(np.isinf(st["cap"]), self.hold_share * st["tq_avg"],
                                             st["cap"]), np.inf)
-        st["tq_avg"] = np.where(slow, st["tq_avg"], st["tq_avg"] + HOLD_AVERAGE_WEIGHT
-                                * (torque - st["tq_avg"]))
+        weight = min(self.dt / HOLD_AVERAGE_S, 1.0)  # of the newest step in the running mean
+        st["tq_avg"] = np.where(slow, st["tq_avg"], st["tq_avg"] + weight * (torque - st["tq_avg"]))
         # ... unless the train no longer slows: then the held torque rises (a creeping train
         # is too slow for a lock-up; the model's brake torque fades below omega_eps)
         creeping = slow & (m["decel"] < CREEP_DECEL_M_S2)[:, None] & ~np.isinf(st["cap"])
-        st["cap"] = np.where(creeping, np.minimum(st["cap"] + STOP_RAMP_NM_S * CONTROL_STEP_S,
+        st["cap"] = np.where(creeping, np.minimum(st["cap"] + STOP_RAMP_NM_S * self.dt,
                                                   self.max_torque_nm), st["cap"])
         cmd = np.where(slow, st["cap"], cmd)
         projected = v * v / (2.0 * np.maximum(m["decel"], 1e-3))
@@ -449,13 +449,13 @@ class SlipController(BasePolicy):
         return cmd, mag
 
     def sensed(self, obs: np.ndarray) -> dict[str, np.ndarray]:
-        """The quantities the law reads, decoded from a batch of `sensors` observations
-        (the slip here is the raw one, from the uncorrected ground speed)."""
+        """The quantities the law reads, decoded from a batch of `sensors` observations (the
+        slip comes from :meth:`update`, on the calibrated ground speed)."""
         d = self._dec
         v = d.get(obs, "speed")
         ws = np.column_stack([d.get(obs, f"wheel_speed_{w}") for w in ("11", "12", "21", "22")])
         b = obs.shape[0]
-        return {"slip": measured_slip(v, ws), "wheel_speed": ws,
+        return {"wheel_speed": ws,
                 "torque": np.column_stack([d.get(obs, "torque_1"), d.get(obs, "torque_2")]),
                 "v": v, "decel": d.get(obs, "decel"), "slope": d.get(obs, "slope"),
                 "dist_left": d.get(obs, "distance_left"),

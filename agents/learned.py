@@ -24,7 +24,7 @@ from gymnasium import spaces
 
 from envs.observation import SENSOR_OBS_NAMES
 
-from .baselines import ObsDecoder, SlipController, encode
+from .baselines import CONTROL_STEP_S, ObsDecoder, SlipController, encode, env_setting
 
 #: the kind recorded in a model's meta (``controller``)
 CONTROLLER = "slip-setpoint"
@@ -74,13 +74,15 @@ class SetpointCore:
     """History, features and inner loop of the learned controller, for `n` trains."""
 
     def __init__(self, n: int, obs_names: tuple[str, ...] = SENSOR_OBS_NAMES,
-                 stack: int = STACK, slip_kwargs: Mapping[str, Any] | None = None) -> None:
+                 stack: int = STACK, slip_kwargs: Mapping[str, Any] | None = None,
+                 dt: float = CONTROL_STEP_S) -> None:
         if tuple(obs_names) != tuple(SENSOR_OBS_NAMES):
             raise ValueError(f"the learned controller reads the 'sensors' observation "
                              f"{list(SENSOR_OBS_NAMES)}, got {list(obs_names)}")
         self.n, self.stack = int(n), int(stack)
         self.slip = SlipController(**dict(slip_kwargs or {}), action_dim=3)
         self.slip._dec = ObsDecoder(tuple(obs_names))
+        self.slip.dt = float(dt)  # the env's control step: the inner loop's rates are per second
         self.n_feat = len(obs_names) + 4
         self.hist = np.zeros((self.n, self.stack, self.n_feat), dtype=np.float32)
 
@@ -174,7 +176,8 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
 
     def __init__(self, venv: Any, stack: int = STACK,
                  sensor_randomization: Mapping[str, Any] | None = None, seed: int = 0) -> None:
-        self.core = SetpointCore(venv.num_envs, stack=stack)
+        self.core = SetpointCore(venv.num_envs, stack=stack,
+                                 dt=env_setting(venv, "dt", CONTROL_STEP_S))
         super().__init__(venv, observation_space=self.core.observation_space,
                          action_space=self.core.action_space)
         self.sensors = (SensorRandomization(venv.num_envs, **dict(sensor_randomization), seed=seed)
@@ -220,10 +223,12 @@ class LearnedSlipPolicy:
         self.sb3, self.stack = sb3, int(stack)
         self.name = sb3.name
         self.meta = sb3.meta
+        self.dt = CONTROL_STEP_S  # until bind reads the env's
         self.inner_loop = dict((self.meta or {}).get("inner_loop") or {})
         unknown = set(self.inner_loop) - set(INNER_LOOP_SETTINGS)
         if unknown:
-            raise ValueError(f"{self.name}: unknown inner-loop settings {sorted(unknown)} in its meta")
+            raise ValueError(f"{self.name}: unknown inner-loop settings {sorted(unknown)} "
+                             f"in its meta")
         for key in ("target_range", "stack"):
             have = controller_meta()[key]
             saved = (self.meta or {}).get(key)
@@ -237,13 +242,16 @@ class LearnedSlipPolicy:
         self._core = None
 
     def bind(self, env: Any) -> "LearnedSlipPolicy":
-        """Check that `env` shows the observation the model was trained on."""
+        """Check that `env` shows the observation the model was trained on; take its `dt`."""
         from .baselines import env_obs_names
 
         names = env_obs_names(env)
         if names is not None and names != tuple(SENSOR_OBS_NAMES):
             raise ValueError(f"{self.name} was trained on the 'sensors' observation; this env "
                              f"shows {list(names)} (make it with observation='sensors')")
+        self.dt = float(env_setting(env, "dt", CONTROL_STEP_S))
+        if self._core is not None:
+            self._core.slip.dt = self.dt
         return self
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
@@ -256,7 +264,8 @@ class LearnedSlipPolicy:
         n = batch.shape[0]
         fresh = self._core is None or self._core.n != n
         if fresh:
-            self._core = SetpointCore(n, stack=self.stack, slip_kwargs=self.inner_loop)
+            self._core = SetpointCore(n, stack=self.stack, slip_kwargs=self.inner_loop,
+                                      dt=self.dt)
         if fresh:
             starts = np.ones(n, dtype=bool)
         elif episode_start is None:

@@ -126,3 +126,25 @@ def test_torque_memory_caps_the_torque_after_a_slide():
     no_memory.command_batch(slide)
     cmd_free, _ = no_memory.command_batch(calm)
     assert cmd_free[0, 0] > cmd[0, 0]
+
+
+def test_the_rates_are_per_second_of_the_envs_control_step():
+    from agents.baselines import env_setting
+    from agents.learned import SetpointVecEnv
+    from envs.sb3_vec import MineTrainBrakingSB3VecEnv
+
+    pol = SlipController(memory_share=0.9, probe_rate_nm_s=100.0, hold_speed_m_s=0.0)
+    pol.bind(make_env("slope-20", dt=0.2, **pol.env_kwargs))
+    assert pol.dt == 0.2
+    st = pol._rows(1, np.array([True]))
+    st["memory"][0] = 1000.0
+    calm = {"slip": np.zeros((1, 4)), "torque": np.array([[900.0, 900.0]]), "v": np.array([3.0]),
+            "decel": np.array([1.0]), "slope": np.array([20.0]), "dist_left": np.array([30.0]),
+            "device": np.array([True])}
+    pol.command_batch(calm)
+    assert st["memory"][0] == pytest.approx([1020.0, 1020.0])  # 100 N m/s for 0.2 s
+    # the training wrapper finds the step through the SB3 adapter and its wrappers
+    venv = MineTrainBrakingSB3VecEnv(num_envs=2, scenario="slope-20", dt=0.2,
+                                     observation="sensors", per_axle=True)
+    assert env_setting(venv, "dt", None) == 0.2
+    assert SetpointVecEnv(venv).core.slip.dt == 0.2

@@ -79,15 +79,11 @@ def seed_spread(summary: Mapping[str, Any], labels: list[str]) -> str:
     return "\n".join(rows)
 
 
-def _pct(v: float | None, signed: bool = False) -> str:
-    return "-" if v is None else f"{100 * v:{'+.1f' if signed else '.1f'}} %"
-
-
 def _with_ci(v: float | None, ci: list[float] | None, signed: bool = False) -> str:
-    """'value % [lo, hi]' of a metric and its bootstrap interval."""
-    f = "+.1f" if signed else ".1f"
-    return _pct(v, signed) + (f" [{100 * ci[0]:{f}}, {100 * ci[1]:{f}}]" if v is not None and ci
-                              else "")
+    """'value % [lo, hi]' of a metric and its bootstrap interval, as the benchmark's tables."""
+    from .benchmark import _ci, _pct
+
+    return _pct(v, signed) + (_ci(ci, signed) if v is not None else "")
 
 
 def headline_table(summary: Mapping[str, Any], labels: list[str]) -> str:
@@ -109,8 +105,8 @@ def headline_table(summary: Mapping[str, Any], labels: list[str]) -> str:
             f"| {suite} | {ref['feasible_cases']} | {_spread(s)} | {_spread(d, signed=True)} | "
             f"{_with_ci(slip.get('feasible_success_rate'), slip.get('feasible_success_ci'))} | "
             f"{_with_ci(slip.get('paired_stop_ratio'), slip.get('paired_stop_ratio_ci'), True)} | "
-            f"{_pct(best.get('feasible_success_rate'))} / "
-            f"{_pct(best.get('paired_stop_ratio'), True)} | "
+            f"{_with_ci(best.get('feasible_success_rate'), None)} / "
+            f"{_with_ci(best.get('paired_stop_ratio'), None, True)} | "
             f"{', '.join(str(m['feasible_lockups']) for m in ms)} / "
             f"{slip.get('feasible_lockups', '-')} |")
     rows[0] = rows[0].format(n=n)

@@ -53,31 +53,32 @@ def tuning_cases(n: int, seed: int) -> list[dict[str, Any]]:
 REFERENCE_CASE = "paper-stage1"
 
 
-def saves_reference(params: dict[str, float]) -> bool:
-    """Whether the setting stops the paper's stage-1 train (58 t on 35 per mille, dirty rail)."""
+def _episode(params: dict[str, float], scenario: Any, seed: int) -> Any:
+    """One episode of the slip controller with `params` on `scenario` (its env settings)."""
     from agents.baselines import SlipController
     from envs.mine_train_env import MineTrainBrakingEnv
 
     from .evaluation import run_episode
 
     pol = SlipController(**params)
-    ep, _ = run_episode(pol, MineTrainBrakingEnv(scenario=REFERENCE_CASE, **pol.env_kwargs), seed=0)
-    return bool(ep.success)
+    env = MineTrainBrakingEnv(scenario=scenario, **pol.env_kwargs)
+    try:
+        return run_episode(pol, env, seed=seed)[0]
+    finally:
+        env.close()
+
+
+def saves_reference(params: dict[str, float]) -> bool:
+    """Whether the setting stops the paper's stage-1 train (58 t on 35 per mille, dirty rail)."""
+    return bool(_episode(params, REFERENCE_CASE, seed=0).success)
 
 
 def score(params: dict[str, float], cases: list[dict[str, Any]]) -> dict[str, float]:
     """Success rate and mean stop distance (distance run where it did not stop) of one setting
     (the ground-speed calibration stays at the controller's default)."""
-    from agents.baselines import SlipController
-    from envs.mine_train_env import MineTrainBrakingEnv
-
-    from .evaluation import run_episode
-
     ok, dist = 0, []
     for j, cfg in enumerate(cases):
-        pol = SlipController(**params)
-        env = MineTrainBrakingEnv(scenario=cfg, **pol.env_kwargs)
-        ep, _ = run_episode(pol, env, seed=j)
+        ep = _episode(params, cfg, seed=j)
         ok += int(ep.success)
         dist.append(ep.stop_distance_m if ep.stop_distance_m is not None else ep.distance_m)
     return {"success_rate": ok / max(len(cases), 1), "mean_stop_distance_m": float(np.mean(dist))}
