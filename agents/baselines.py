@@ -260,6 +260,12 @@ HOLD_AVERAGE_S = 1.0
 #: torque rises at STOP_RAMP_NM_S until it stops
 CREEP_DECEL_M_S2 = 0.05
 STOP_RAMP_NM_S = 200.0
+#: below the hold speed an axle whose slip passes HOLD_RELEASE_SLIP has its held torque cut
+#: to HOLD_RELEASE_SHARE of itself every control step (half the lock-up rule's slip)
+HOLD_RELEASE_SLIP = 0.25
+HOLD_RELEASE_SHARE = 0.7
+#: ... while the train is faster than this, m/s (slower, the speed noise swamps the slip)
+HOLD_RELEASE_SPEED = 0.2
 #: a slide begins when an axle's slip passes this many set points (the torque memory)
 SLIDE_RATIO = 2.0
 #: the control step, s, until :meth:`SlipController.bind` reads the env's `dt` (its default)
@@ -268,7 +274,9 @@ CONTROL_STEP_S = 0.1
 MEMORY_FIELDS: dict[str, tuple[tuple[int, ...], Any]] = {
     "latched": ((), False),  # the magnet is kept down
     "calibrating": ((), True), "ws_sum": ((), 0.0), "v_sum": ((), 0.0),  # speed calibration
+    "v_hat": ((), np.nan),  # the body-speed observer (NaN: no step yet)
     "slip": ((4,), np.nan),  # the filtered slip (NaN: no step yet)
+    "s_axle": ((2,), np.nan),  # each axle's slip at the last command (the law's P term)
     "sliding": ((2,), False), "memory": ((2,), np.inf),  # the torque memory per axle
     "tq_avg": ((2,), 0.0), "cap": ((2,), np.inf),  # the low-speed hold per axle
 }
@@ -290,12 +298,18 @@ class SlipController(BasePolicy):
       `calibrate_below_nm` the wheels roll (slip under 0.1 %), so the mean wheel speed is the
       true speed; the gain that maps the ground-speed sensor onto it is averaged over those
       steps and corrects the sensor from then on (a Doppler sensor's bias, up to a few %).
-    * **Slip estimate.** Per wheel (:func:`measured_slip` on the corrected speed), low-pass
-      filtered with weight `slip_filter` on the newest step (the speed noise).
-    * **Torque law.** Each axle follows ``cmd = T_meas + gain clip((s* - s) / s*, -3, 1)`` on
-      its more slipping wheel: with little slip the torque ramps at the actuator's rate, past
-      the set point it backs off in proportion. At low speed the set point is a slip velocity
-      of at least `min_slip_speed_m_s` (s* >= u_min / V).
+    * **Body-speed observer.** The speed the slips are measured against is the last estimate
+      advanced by the measured deceleration and corrected toward the calibrated ground-speed
+      reading with weight `speed_gain` (1: the raw sensor): a quarter of the sensor's noise.
+    * **Slip estimate.** Per wheel (:func:`measured_slip` on the observed speed), low-pass
+      filtered with weight `slip_filter` on the newest step; per axle the mean of its wheels.
+    * **Torque law.** Each axle follows the incremental PI law
+      ``cmd = T_meas + gain clip((s* - s) / s*, -3, 1) - damping clip((s - s_prev) / s*, -3, 3)``:
+      with little slip the torque ramps at the actuator's rate, past the set point it backs
+      off in proportion, and a rising slip sheds torque at once (`damping_nm`: without it the
+      law cannot hold a set point past a falling-friction peak, where the slip is open-loop
+      unstable). At low speed the set point is a slip velocity of at least
+      `min_slip_speed_m_s` (s* >= u_min / V).
     * **Torque memory.** When an axle's slip passes twice its set point (a slide), the
       torque it began at, times `memory_share`, caps that axle's torque from then on; the
       cap creeps up at `probe_rate_nm_s` to find a better rail. Past a falling-friction
@@ -304,23 +318,24 @@ class SlipController(BasePolicy):
     * **Low-speed hold.** Below `hold_speed_m_s` each axle's torque is frozen at
       `hold_share` of its mean over the last second: the last metre needs little braking,
       and there the speed noise swamps the slip, so pushing toward the peak only risks a
-      lock-up.
+      lock-up; an axle that slides all the same (slip above HOLD_RELEASE_SLIP: a worse rail
+      under it) has its held torque cut.
     * **Magnet.** Lowered (and kept down) when the device is fitted and the slope is at
       least `magnet_slope_permille`, or an axle reaches the set point, or the stop projected
       from the measured deceleration would not fit in the distance left.
 
-    The defaults are tuned on the training distribution (`minebrake tune-slip`,
-    docs/benchmark.md).
+    The defaults are tuned on the development set (`minebrake tune-slip`, docs/benchmark.md).
     """
 
     #: the env settings it needs: the deployable observation, one torque per axle
     env_kwargs = {"observation": "sensors", "per_axle": True}
 
-    def __init__(self, slip_target: float = 0.08, gain_nm: float = 150.0,
+    def __init__(self, slip_target: float = 0.06, gain_nm: float = 150.0,
                  magnet_slope_permille: float = 5.0, *, min_slip_speed_m_s: float = 0.02,
                  slip_filter: float = 1.0, hold_speed_m_s: float = 0.5,
                  calibrate_below_nm: float = 300.0, hold_share: float = 1.0,
-                 memory_share: float = 0.9, probe_rate_nm_s: float = 100.0, action_dim: int = 3,
+                 memory_share: float = 0.9, probe_rate_nm_s: float = 100.0,
+                 speed_gain: float = 0.1, damping_nm: float = 60.0, action_dim: int = 3,
                  max_torque_nm: float = MAX_TORQUE_NM) -> None:
         super().__init__(action_dim)
         for name, v in (("slip_target", slip_target), ("gain_nm", gain_nm),
@@ -335,17 +350,20 @@ class SlipController(BasePolicy):
                         ("calibrate_below_nm", calibrate_below_nm)):
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be >= 0, got {v!r}")
-        for name, v in (("hold_share", hold_share), ("memory_share", memory_share)):
+        for name, v in (("hold_share", hold_share), ("memory_share", memory_share),
+                        ("speed_gain", speed_gain)):
             if not (math.isfinite(v) and 0 < v <= 1):
                 raise ValueError(f"{name} must be in (0, 1], got {v!r}")
-        if not (math.isfinite(probe_rate_nm_s) and probe_rate_nm_s >= 0):
-            raise ValueError(f"probe_rate_nm_s must be >= 0, got {probe_rate_nm_s!r}")
+        for name, v in (("probe_rate_nm_s", probe_rate_nm_s), ("damping_nm", damping_nm)):
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be >= 0, got {v!r}")
         self.slip_target, self.gain_nm = float(slip_target), float(gain_nm)
         self.min_slip_speed = float(min_slip_speed_m_s)
         self.slip_filter, self.hold_speed = float(slip_filter), float(hold_speed_m_s)
         self.calibrate_below = float(calibrate_below_nm)
         self.hold_share = float(hold_share)
         self.memory_share, self.probe_rate = float(memory_share), float(probe_rate_nm_s)
+        self.speed_gain, self.damping_nm = float(speed_gain), float(damping_nm)
         self.magnet_slope = float(magnet_slope_permille)
         self.max_torque_nm = float(max_torque_nm)
         self.dt = CONTROL_STEP_S
@@ -390,18 +408,24 @@ class SlipController(BasePolicy):
         st["ws_sum"][cal] += m["wheel_speed"][cal].mean(axis=1)
         st["v_sum"][cal] += m["v"][cal]
         gain = np.where(st["v_sum"] > 0.5, st["ws_sum"] / np.maximum(st["v_sum"], 1e-9), 1.0)
-        m["v"] = m["v"] * gain
+        v_meas = m["v"] * gain
+        # body-speed observer: the last estimate advanced by the measured deceleration,
+        # corrected toward the (calibrated) ground-speed sensor with weight speed_gain
+        pred = st["v_hat"] - m["decel"] * self.dt
+        st["v_hat"] = np.where(np.isnan(pred), v_meas, pred + self.speed_gain * (v_meas - pred))
+        m["v"] = st["v_hat"].copy()
         raw = measured_slip(m["v"], m["wheel_speed"])
         prev, a = st["slip"], self.slip_filter
         st["slip"] = np.where(np.isnan(prev), raw, a * raw + (1.0 - a) * prev)
         m["slip"] = st["slip"].copy()
 
-    def preview(self, obs: np.ndarray, b: int) -> np.ndarray:
-        """Train `b`'s slip (4,) that :meth:`update` would give for one more observation,
-        leaving the memory unchanged (the terminal observation of an episode that ended)."""
+    def preview(self, obs: np.ndarray, b: int) -> dict[str, np.ndarray]:
+        """Train `b`'s measurements (a batch of one) that :meth:`update` would give for one
+        more observation, leaving the memory unchanged (the terminal observation of an
+        episode that ended)."""
         m = self.sensed(np.asarray(obs, dtype=float).reshape(1, -1))
         self._estimate(m, {k: v[b:b + 1].copy() for k, v in self._state.items()})
-        return m["slip"][0]
+        return m
 
     def command_batch(self, m: Mapping[str, np.ndarray],
                       target: np.ndarray | float | None = None
@@ -411,21 +435,29 @@ class SlipController(BasePolicy):
         `target`: the slip set point, a scalar or per axle (B, 2); default `slip_target`."""
         st = self._state
         slip, torque, v = m["slip"], m["torque"], m["v"]
-        s_axle = np.column_stack([slip[:, 0:2].max(axis=1), slip[:, 2:4].max(axis=1)])
+        # the two wheels of an axle turn together (a stiff axle): their mean slip halves
+        # the variance of the speed noise
+        s_axle = np.column_stack([slip[:, 0:2].mean(axis=1), slip[:, 2:4].mean(axis=1)])
         tgt = np.broadcast_to(self.slip_target if target is None else target, s_axle.shape)
         # at low speed the target is a slip velocity of at least min_slip_speed: the relative
         # slip of a slow train is noisy, and its adhesion peak moves to large slips
         V = np.sqrt(v * v + SLIP_V_EPS_M_S ** 2)[:, None]
         tgt_eff = np.minimum(np.maximum(tgt, self.min_slip_speed / V), MAX_SLIP_TARGET)
         err = np.clip((tgt_eff - s_axle) / tgt_eff, -3.0, 1.0)
-        cmd = np.clip(torque + self.gain_nm * err, 0.0, self.max_torque_nm)
+        # the proportional term of the PI law in its incremental form: a rising slip sheds
+        # torque at once. The integral term alone cannot hold a set point past the peak of a
+        # falling-friction rail, where the wheel's slip is open-loop unstable
+        rise = np.nan_to_num(np.clip((s_axle - st["s_axle"]) / tgt_eff, -3.0, 3.0))
+        st["s_axle"] = s_axle.copy()
+        cmd = np.clip(torque + self.gain_nm * err - self.damping_nm * rise, 0.0,
+                      self.max_torque_nm)
         # torque memory: a slide (slip past SLIDE_RATIO set points) remembers memory_share of
         # the torque it began at; the torque then stays under that memory, which creeps up
         # at probe_rate to find a better rail again (past a falling-friction peak the set
         # point is unstable: without it the axle cycles between slide and release)
+        onset = (s_axle > SLIDE_RATIO * tgt_eff) & ~st["sliding"]
+        st["sliding"] = np.where(st["sliding"], s_axle > tgt_eff, onset)
         if self.memory_share < 1.0:
-            onset = (s_axle > SLIDE_RATIO * tgt_eff) & ~st["sliding"]
-            st["sliding"] = np.where(st["sliding"], s_axle > tgt_eff, onset)
             st["memory"] = np.where(onset, self.memory_share * torque,
                                     st["memory"] + self.probe_rate * self.dt)
             cmd = np.minimum(cmd, st["memory"])
@@ -440,6 +472,9 @@ class SlipController(BasePolicy):
         creeping = slow & (m["decel"] < CREEP_DECEL_M_S2)[:, None] & ~np.isinf(st["cap"])
         st["cap"] = np.where(creeping, np.minimum(st["cap"] + STOP_RAMP_NM_S * self.dt,
                                                   self.max_torque_nm), st["cap"])
+        # ... and it lets go of an axle that slides all the same (a worse rail under it)
+        st["cap"] = np.where(slow & (s_axle > HOLD_RELEASE_SLIP) & (v > HOLD_RELEASE_SPEED)[:, None],
+                             HOLD_RELEASE_SHARE * st["cap"], st["cap"])
         cmd = np.where(slow, st["cap"], cmd)
         projected = v * v / (2.0 * np.maximum(m["decel"], 1e-3))
         want = (m["slope"] >= self.magnet_slope) | (s_axle >= tgt).any(axis=1) \

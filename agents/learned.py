@@ -5,8 +5,9 @@ adhesion peak and poorly elsewhere (a wet rail peaks at 5-10 times the slip of a
 The learned controller keeps the classical inner loop, :class:`agents.baselines.SlipController`
 on the measured slips, and learns the outer loop: every control step it chooses the slip
 target of each axle from a short history of what the locomotive measures (the `sensors`
-observation and the slips estimated from it), so it can read the adhesion from how the
-train answers. The magnet follows the slip controller's rule.
+observation, the slips and body speed the inner loop estimates from it, and 1 s running
+means of each axle's slip and torque and of the deceleration), so it can read the adhesion
+from how the train answers. The magnet follows the slip controller's rule.
 
 :class:`SetpointCore` is that fixed part for N trains (history, targets, inner loop). The
 training wraps the env with it (:class:`SetpointVecEnv`, an SB3 ``VecEnvWrapper``); the
@@ -29,10 +30,16 @@ from .baselines import CONTROL_STEP_S, ObsDecoder, SlipController, encode, env_s
 #: the kind recorded in a model's meta (``controller``)
 CONTROLLER = "slip-setpoint"
 #: the learned slip targets lie in this range, log-uniformly over the action -1..1; its
-#: geometric centre (action 0, where PPO starts) is the slip controller's tuned set point 0.08
-TARGET_RANGE = (0.03, 0.2)
+#: geometric centre (action 0, where PPO starts) is the slip controller's tuned set point
+#: 0.06; it spans a dirty rail's peak (0.02-0.03) to a wet one's (0.1-0.2)
+TARGET_RANGE = (0.03, 0.12)
 #: control steps of history the policy sees (the current one included)
 STACK = 4
+#: the running means among the features (SetpointCore.means) and their time constant, s
+N_MEANS = 5
+MEANS_S = 1.0
+#: the version of the features (recorded in a model's meta, checked on load)
+FEATURES = 2
 #: the env settings the controller needs: what a locomotive measures, a torque per axle
 ENV_KWARGS = {"observation": "sensors", "per_axle": True}
 
@@ -40,7 +47,7 @@ ENV_KWARGS = {"observation": "sensors", "per_axle": True}
 #: the inner loop's settings (SlipController arguments) that a model's meta records
 INNER_LOOP_SETTINGS = ("gain_nm", "magnet_slope_permille", "min_slip_speed_m_s", "slip_filter",
                        "hold_speed_m_s", "calibrate_below_nm", "hold_share", "memory_share",
-                       "probe_rate_nm_s")
+                       "probe_rate_nm_s", "speed_gain", "damping_nm")
 
 
 def inner_loop_settings(slip: SlipController | None = None) -> dict[str, float]:
@@ -50,7 +57,8 @@ def inner_loop_settings(slip: SlipController | None = None) -> dict[str, float]:
              "min_slip_speed_m_s": s.min_slip_speed, "slip_filter": s.slip_filter,
              "hold_speed_m_s": s.hold_speed, "calibrate_below_nm": s.calibrate_below,
              "hold_share": s.hold_share, "memory_share": s.memory_share,
-             "probe_rate_nm_s": s.probe_rate}
+             "probe_rate_nm_s": s.probe_rate, "speed_gain": s.speed_gain,
+             "damping_nm": s.damping_nm}
     return {k: float(attrs[k]) for k in INNER_LOOP_SETTINGS}
 
 
@@ -59,7 +67,7 @@ def controller_meta() -> dict[str, Any]:
     target range) and the history length, which loading checks, and the inner loop's
     settings, which loading uses (:class:`LearnedSlipPolicy`): a model keeps the slip
     controller it was trained on when the anchor's defaults move."""
-    return {"target_range": list(TARGET_RANGE), "stack": STACK,
+    return {"target_range": list(TARGET_RANGE), "stack": STACK, "features": FEATURES,
             "inner_loop": inner_loop_settings()}
 
 
@@ -83,8 +91,9 @@ class SetpointCore:
         self.slip = SlipController(**dict(slip_kwargs or {}), action_dim=3)
         self.slip._dec = ObsDecoder(tuple(obs_names))
         self.slip.dt = float(dt)  # the env's control step: the inner loop's rates are per second
-        self.n_feat = len(obs_names) + 4
+        self.n_feat = len(obs_names) + 4 + 1 + N_MEANS
         self.hist = np.zeros((self.n, self.stack, self.n_feat), dtype=np.float32)
+        self.ema = np.zeros((self.n, N_MEANS))
 
     @property
     def observation_space(self) -> spaces.Box:
@@ -94,10 +103,28 @@ class SetpointCore:
     def action_space(self) -> spaces.Box:
         return spaces.Box(-1.0, 1.0, (2,), np.float32)
 
+    def feature(self, obs: np.ndarray, m: Mapping[str, np.ndarray],
+                ema: np.ndarray) -> np.ndarray:
+        """One step's features: the observation, the estimated slip of each wheel, the
+        observer's body speed and the 1 s running means `ema` (:meth:`means`)."""
+        return np.concatenate([obs, np.clip(m["slip"], -2.0, 2.0),
+                               m["v"][:, None] / 5.0, ema], axis=-1).astype(np.float32)
+
     @staticmethod
-    def feature(obs: np.ndarray, slip: np.ndarray) -> np.ndarray:
-        """One step's features: the observation and the estimated slip of each wheel."""
-        return np.concatenate([obs, np.clip(slip, -2.0, 2.0)], axis=-1).astype(np.float32)
+    def step_means(m: Mapping[str, np.ndarray]) -> np.ndarray:
+        """What the running means follow (n, N_MEANS): each axle's mean slip (in units of
+        0.1), each axle's torque (in units of 2000 N m) and the deceleration (m/s^2)."""
+        s = np.clip(m["slip"], -2.0, 2.0)
+        return np.column_stack([s[:, 0:2].mean(axis=1) / 0.1, s[:, 2:4].mean(axis=1) / 0.1,
+                                m["torque"] / 2000.0, m["decel"]])
+
+    def means(self, m: Mapping[str, np.ndarray], prev: np.ndarray,
+              starts: np.ndarray) -> np.ndarray:
+        """The 1 s running means (MEANS_S) after this step: the noise-free trend of the
+        operating point, from which the policy can read the rail."""
+        x = self.step_means(m)
+        w = min(self.slip.dt / MEANS_S, 1.0)
+        return np.where(starts[:, None], x, prev + w * (x - prev))
 
     def observe(self, obs: np.ndarray, starts: np.ndarray) -> np.ndarray:
         """Advance the inner loop's memory and push this step's features; rows that start an
@@ -105,16 +132,19 @@ class SetpointCore:
         (n, stack * n_feat), oldest first."""
         st = np.asarray(starts, dtype=bool)
         self._meas = self.slip.update(np.asarray(obs, dtype=float), st)
-        f = self.feature(obs, self._meas["slip"])
+        self.ema = self.means(self._meas, self.ema, st)
+        f = self.feature(obs, self._meas, self.ema)
         self.hist[:, :-1] = self.hist[:, 1:]
         self.hist[:, -1] = f
         self.hist[st] = f[st][:, None, :]
         return self.hist.reshape(self.n, -1).copy()
 
     def peek(self, b: int, obs: np.ndarray) -> np.ndarray:
-        """Row `b`'s stacked features with `obs` pushed, leaving the history and the inner
-        loop unchanged (the terminal observation of an episode that ended)."""
-        f = self.feature(np.asarray(obs)[None], self.slip.preview(obs, b)[None])
+        """Row `b`'s stacked features with `obs` pushed, leaving the history, the means and
+        the inner loop unchanged (the terminal observation of an episode that ended)."""
+        m = self.slip.preview(obs, b)
+        ema = self.means(m, self.ema[b:b + 1], np.zeros(1, dtype=bool))
+        f = self.feature(np.asarray(obs)[None], m, ema)
         return np.concatenate([self.hist[b, 1:], f], axis=0).reshape(-1)
 
     def act(self, action: np.ndarray) -> np.ndarray:
@@ -229,9 +259,9 @@ class LearnedSlipPolicy:
         if unknown:
             raise ValueError(f"{self.name}: unknown inner-loop settings {sorted(unknown)} "
                              f"in its meta")
-        for key in ("target_range", "stack"):
+        for key in ("target_range", "stack", "features"):
             have = controller_meta()[key]
-            saved = (self.meta or {}).get(key)
+            saved = (self.meta or {}).get(key, 1 if key == "features" else None)
             if saved is not None and saved != have:
                 raise ValueError(f"{self.name} was trained with {key} {saved}, this "
                                  f"agents.learned has {have}: retrain it, or use the version "

@@ -4,9 +4,10 @@
 
 SPEC is a policy spec of `minebrake evaluate` (`slip`, `default`, a saved model's path).
 Each of the five suites of `train.benchmark` is drawn again, with its own draw rule, from
-``np.random.default_rng([777, k])`` (k: the suite's index) instead of the benchmark's seed
-sequence, so controller variants can be compared without choosing on the held-out cases
-(docs/benchmark.md). Per suite: success on the oracle-feasible cases, lock-ups and the mean
+``np.random.default_rng([777, k])`` (k: the suite's index; `train.benchmark.development_cases`)
+instead of the benchmark's seed sequence, so controller variants can be compared without
+choosing on the held-out cases (docs/benchmark.md); `minebrake tune-slip` tunes the slip
+controller on the same set. Per suite: success on the oracle-feasible cases, lock-ups and the mean
 paired stop against the oracle's kernel run, and the failed cases (index, end, distance,
 oracle distance).
 """
@@ -22,20 +23,12 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 from machine import header  # noqa: E402  (bench/machine.py, beside this script)
 
-from train.benchmark import SUITES, _draw  # noqa: E402
+from train.benchmark import SUITES, development_cases  # noqa: E402
 from envs.scenarios import make_scenario  # noqa: E402
-
-DEV_ENTROPY = 777
 
 
 def cases(n: int) -> list[tuple]:
-    out = []
-    for k, suite in enumerate(SUITES):
-        rng = np.random.default_rng([DEV_ENTROPY, k])
-        for i in range(n):
-            cfg, kw = _draw(suite, rng)
-            out.append((suite, i, make_scenario(cfg).config(), kw, int(rng.integers(2**31 - 1))))
-    return out
+    return [(c.suite, c.index, c.config, c.env_kwargs, c.seed) for c in development_cases(n)]
 
 
 def run(task: tuple) -> dict | None:

@@ -176,15 +176,16 @@ def _features(sensor_randomization=None, seed=0):
 def test_sensor_randomization_biases_and_noises_the_training_sensors():
     from envs.observation import NOISY_CHANNELS, SENSOR_OBS_NAMES
 
-    n = len(SENSOR_OBS_NAMES) + 4
-    _, plain = _features()
+    w, plain = _features()
+    k = len(SENSOR_OBS_NAMES)
+    obs = slice(-w.core.n_feat, -w.core.n_feat + k)  # the newest step's observation
     _, biased = _features({"speed_bias": (0.03, 0.03)})
     i = SENSOR_OBS_NAMES.index("speed")
-    assert np.allclose(biased[:, -n + i], 1.03 * plain[:, -n + i])  # the ground-speed sensor
-    assert np.array_equal(np.delete(biased[:, -n:-4], i, axis=1),
-                          np.delete(plain[:, -n:-4], i, axis=1))  # nothing else
+    assert np.allclose(biased[:, obs][:, i], 1.03 * plain[:, obs][:, i])  # the ground-speed sensor
+    assert np.array_equal(np.delete(biased[:, obs], i, axis=1),
+                          np.delete(plain[:, obs], i, axis=1))  # nothing else
     w, noisy = _features({"noise": (0.01, 0.01)})
-    diff = (noisy - plain)[:, -n:-4]
+    diff = (noisy - plain)[:, obs]
     on = [SENSOR_OBS_NAMES.index(c) for c in SENSOR_OBS_NAMES if c in NOISY_CHANNELS]
     off = [j for j in range(len(SENSOR_OBS_NAMES)) if j not in on]
     assert np.all(diff[:, off] == 0.0) and 0.003 < np.std(diff[:, on]) < 0.03
@@ -221,3 +222,17 @@ def test_a_model_keeps_the_inner_loop_it_was_trained_with(short_run, tmp_path):
     saved.write_text(json.dumps({**meta, "inner_loop": {"hold_speed": 0.3}}))
     with pytest.raises(ValueError, match="hold_speed"):
         load_policy(str(model))
+
+
+def test_the_running_means_start_at_the_first_step_and_follow_at_the_control_step():
+    from agents.learned import MEANS_S
+
+    core = SetpointCore(1)
+    m = {"slip": np.full((1, 4), 0.05), "torque": np.array([[1000.0, 800.0]]),
+         "decel": np.array([0.5])}
+    first = core.means(m, np.zeros((1, 5)), np.array([True]))
+    assert np.allclose(first, [[0.5, 0.5, 0.5, 0.4, 0.5]])  # slip in 0.1, torque in 2000 N m
+    m2 = dict(m, decel=np.array([1.5]))
+    after = core.means(m2, first, np.array([False]))
+    w = core.slip.dt / MEANS_S
+    assert after[0, 4] == pytest.approx(0.5 + w * 1.0) and np.allclose(after[0, :4], first[0, :4])

@@ -18,11 +18,11 @@ def test_the_slip_controllers_defaults_are_the_tunings_best_row():
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     best, default = out["best"], SlipController()
-    assert out["cases"] > 50  # the feasible share of 200 training draws
-    assert (best["slip_target"], best["gain_nm"], best["slip_filter"], best["hold_speed_m_s"],
-            best["memory_share"]) == (default.slip_target, default.gain_nm, default.slip_filter,
-                                      default.hold_speed, default.memory_share)
+    assert out["cases"] > 150  # the feasible share of the 500 development draws
+    assert (best["slip_target"], best["speed_gain"], best["damping_nm"],
+            best["memory_share"]) == (default.slip_target, default.speed_gain,
+                                      default.damping_nm, default.memory_share)
     assert best["saves_paper_case"]  # the paper's own case first, then success, then distance
-    keys = [(not r["saves_paper_case"], -r["success_rate"], r["mean_stop_distance_m"])
+    keys = [(not r["saves_paper_case"], -r["success_rate"], r["paired_stop"])
             for r in out["rows"]]
     assert keys == sorted(keys)

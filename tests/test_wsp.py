@@ -64,14 +64,60 @@ def _episode_memory(bias: float, **kwargs) -> tuple[list[dict], list[float]]:
 
 
 def test_ground_speed_calibration_removes_a_sensor_bias():
-    seen, true_v = _episode_memory(0.03)
-    seen_raw, _ = _episode_memory(0.03, calibrate_below_nm=0.0)
+    seen, true_v = _episode_memory(0.03, speed_gain=1.0)  # the raw sensor, no observer
+    seen_raw, true_v_raw = _episode_memory(0.03, calibrate_below_nm=0.0, speed_gain=1.0)
     k = 10  # 1 s in: the torque is past the calibration level, the gain is frozen
     assert seen[k]["torque"].max() > 300.0
     assert seen[k]["v"][0] == pytest.approx(true_v[k], rel=2e-3)
-    assert seen_raw[k]["v"][0] == pytest.approx(1.03 * true_v[k], rel=2e-3)
+    assert seen_raw[k]["v"][0] == pytest.approx(1.03 * true_v_raw[k], rel=2e-3)
     # the uncorrected reading makes a rolling wheel look 3 % slipped; the corrected one not
     assert abs(seen[k]["slip"].max()) < 0.01 < seen_raw[k]["slip"].min()
+
+
+def _speed_errors(**kwargs) -> np.ndarray:
+    """The slip controller's body-speed error at every step of a noisy episode (m/s)."""
+    pol = SlipController(**kwargs)
+    env = make_env("slope-20", sensor_noise=0.01, **pol.env_kwargs)  # 0.05 m/s speed noise
+    obs, _ = env.reset(seed=3)
+    pol.bind(env)
+    err, start = [], True
+    while True:
+        m = pol.update(obs[None], np.array([start]))
+        start = False
+        err.append(float(m["v"][0]) - float(env.unwrapped.sim.measurements[MI["v"]]))
+        cmd, mag = pol.command_batch(m)
+        obs, _, term, trunc, _ = env.step(encode(cmd, mag, 3, pol.max_torque_nm)[0])
+        if term or trunc:
+            return np.array(err[20:])  # past the observer's start (its first reading's noise)
+
+
+def test_the_body_speed_observer_cuts_the_speed_noise_without_a_bias():
+    # no sensor bias here, so no calibration (its gain, averaged over the first steps, has
+    # an error of its own)
+    raw = _speed_errors(speed_gain=1.0, calibrate_below_nm=0.0)
+    observed = _speed_errors(speed_gain=0.1, calibrate_below_nm=0.0)
+    assert np.sqrt(np.mean(raw ** 2)) > 0.04  # the sensor's 0.05 m/s
+    # the deceleration carries the speed between corrections: a weight 0.1 on the sensor
+    # leaves about sqrt(0.1 / 1.9) of its noise
+    assert np.sqrt(np.mean(observed ** 2)) < 0.4 * np.sqrt(np.mean(raw ** 2))
+    assert abs(observed.mean()) < 0.01
+
+
+def test_the_hold_lets_go_of_an_axle_that_slides():
+    pol = SlipController(hold_speed_m_s=0.5)
+    st = pol._rows(1, np.array([True]))
+    st["tq_avg"][0] = 1500.0
+    base = {"torque": np.array([[1500.0, 1500.0]]), "v": np.array([0.4]),
+            "decel": np.array([1.0]), "slope": np.array([20.0]), "dist_left": np.array([3.0]),
+            "device": np.array([True])}
+    cmd, _ = pol.command_batch(dict(base, slip=np.full((1, 4), 0.02)))
+    assert np.all(cmd == 1500.0)  # held
+    cmd, _ = pol.command_batch(dict(base, slip=np.array([[0.4, 0.4, 0.02, 0.02]])))
+    assert cmd[0, 0] == pytest.approx(0.7 * 1500.0) and cmd[0, 1] == 1500.0
+    # too slow for the slip to be read: the noise could fake a slide, the hold stays
+    cmd, _ = pol.command_batch(dict(base, v=np.array([0.1]),
+                                    slip=np.array([[0.02, 0.02, 0.6, 0.6]])))
+    assert cmd[0, 1] == 1500.0
 
 
 def test_low_speed_hold_freezes_the_torque():
@@ -91,7 +137,8 @@ def test_preview_leaves_the_memory_unchanged():
     before = {k: v.copy() for k, v in pol._state.items()}
     ahead = pol.preview(obs, 0)
     assert all(np.array_equal(before[k], pol._state[k], equal_nan=True) for k in before)
-    assert np.allclose(ahead, pol.update(obs[None], np.array([False]))["slip"][0])
+    now = pol.update(obs[None], np.array([False]))
+    assert all(np.allclose(ahead[k], now[k]) for k in ("slip", "v"))
 
 
 @pytest.mark.parametrize("kwargs, name", [
@@ -100,6 +147,7 @@ def test_preview_leaves_the_memory_unchanged():
     ({"calibrate_below_nm": float("nan")}, "calibrate_below_nm"),
     ({"hold_share": 0.0}, "hold_share"), ({"memory_share": 1.2}, "memory_share"),
     ({"probe_rate_nm_s": -5.0}, "probe_rate_nm_s"),
+    ({"speed_gain": 0.0}, "speed_gain"), ({"speed_gain": 1.5}, "speed_gain"),
 ])
 def test_bad_settings_name_the_setting(kwargs, name):
     with pytest.raises(ValueError, match=name):
@@ -148,3 +196,18 @@ def test_the_rates_are_per_second_of_the_envs_control_step():
                                      observation="sensors", per_axle=True)
     assert env_setting(venv, "dt", None) == 0.2
     assert SetpointVecEnv(venv).core.slip.dt == 0.2
+
+
+def test_the_damping_term_sheds_torque_as_the_slip_rises():
+    base = {"torque": np.array([[1000.0, 1000.0]]), "v": np.array([3.0]),
+            "decel": np.array([1.0]), "slope": np.array([20.0]), "dist_left": np.array([30.0]),
+            "device": np.array([True])}
+    cmds = {}
+    for d in (0.0, 60.0):
+        pol = SlipController(damping_nm=d, memory_share=1.0, hold_speed_m_s=0.0)
+        pol._rows(1, np.array([True]))
+        pol.command_batch(dict(base, slip=np.full((1, 4), 0.02)))
+        cmds[d], _ = pol.command_batch(dict(base, slip=np.array([[0.05, 0.05, 0.02, 0.02]])))
+    # axle 1's slip rose by half the set point (0.06): 60 N m x 0.5 less; axle 2 is steady
+    assert cmds[0.0][0, 0] - cmds[60.0][0, 0] == pytest.approx(30.0)
+    assert cmds[0.0][0, 1] == cmds[60.0][0, 1]

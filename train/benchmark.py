@@ -142,6 +142,27 @@ def make_cases(suite: str, n: int = DEFAULT_CASES) -> list[Case]:
     raise RuntimeError(f"suite {suite!r}: could not draw {n} distinct cases")
 
 
+#: the development set's generator entropy: the same five suites, drawn apart from the
+#: benchmark (its own seeds), on which the controllers are tuned and chosen
+DEVELOPMENT_ENTROPY = 777
+
+
+def development_cases(n: int = DEFAULT_CASES, suites: Sequence[str] = SUITES) -> list[Case]:
+    """`n` draws per suite of the development set: each suite's draw rule, from
+    ``np.random.default_rng([DEVELOPMENT_ENTROPY, k])`` (k: the suite's index) instead of the
+    benchmark's seed sequence, so that tuning and choosing never touch the held-out cases."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"cases must be a positive int, got {n!r}")
+    out: list[Case] = []
+    for suite in check_suites(list(suites)):
+        rng = np.random.default_rng([DEVELOPMENT_ENTROPY, SUITES.index(suite)])
+        for i in range(n):
+            cfg, env_kwargs = _draw(suite, rng)
+            out.append(Case(suite, i, make_scenario(cfg).config(), env_kwargs,
+                            int(rng.integers(2**31 - 1))))
+    return out
+
+
 # ---------------------------------------------------------------------------
 # episodes (one process runs a chunk of cases for every policy)
 # ---------------------------------------------------------------------------

@@ -1,15 +1,15 @@
-"""`minebrake tune-slip`: tune the wheel-slide-protection baseline on the training distribution.
+"""`minebrake tune-slip`: tune the wheel-slide-protection baseline on the development set.
 
 The slip controller is the anchor a learned controller must beat, so it is tuned in good
-faith: a grid over its set point, gain, slip filter, low-speed hold and torque memory, each
-setting run on
-the same oracle-feasible cases drawn from the training distribution (``DEFAULT_RANDOMIZATION``,
-generator seed 0: the training side of the seed space, apart from the benchmark's), on the
-`sensors` observation with its default noise. The best setting has the highest success
-rate, then the shortest mean stop distance; `agents.baselines.SlipController`'s defaults are
-that setting (docs/benchmark.md gives the table). A setting that does not save the paper's own
-stage-1 case (`paper-stage1`, which a wheel-slide protection exists for) ranks below every one
-that does.
+faith: a grid over its set point, body-speed observer, proportional (damping) term and torque
+memory, each setting run on the oracle-feasible cases of the development set
+(`train.benchmark.development_cases`: the benchmark's five suites drawn from their own
+seeds, apart from the held-out cases; the learned controller's variants are chosen on the same
+set), on the `sensors` observation. The best setting has the highest success rate, then the
+shortest mean stop against the oracle's (paired, on the cases it stops);
+`agents.baselines.SlipController`'s defaults are that setting (docs/benchmark.md gives the
+table). A setting that does not save the paper's own stage-1 case (`paper-stage1`, which a
+wheel-slide protection exists for) ranks below every one that does.
 """
 
 from __future__ import annotations
@@ -22,38 +22,42 @@ from typing import Any
 import numpy as np
 
 TARGETS = (0.04, 0.05, 0.06, 0.08)
-GAINS = (150.0, 250.0)
-FILTERS = (1.0, 0.6)
-HOLDS = (0.5, 1.0)
+SPEED_GAINS = (0.1, 1.0)  # 1.0: the raw ground-speed sensor, no observer
+DAMPINGS = (0.0, 60.0)
 MEMORIES = (1.0, 0.9)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("tune-slip", help="tune the slip controller on the training distribution")
-    p.add_argument("--cases", type=int, default=200,
-                   help="training-distribution draws (the feasible ones are used; default 200)")
-    p.add_argument("--seed", type=int, default=0, help="generator seed of the draws (default 0)")
+    p = sub.add_parser("tune-slip", help="tune the slip controller on the development set")
+    p.add_argument("--cases", type=int, default=100,
+                   help="development draws per suite (the feasible ones are used; default 100)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
 
-def tuning_cases(n: int, seed: int) -> list[dict[str, Any]]:
-    """The oracle-feasible scenario configs among `n` training-distribution draws."""
-    from agents.baselines import feasible
-    from envs.config import DEFAULT_RANDOMIZATION, sample_config
+def tuning_cases(n: int) -> list[tuple[Any, float]]:
+    """The oracle-feasible development cases among `n` draws per suite, each with the
+    oracle's stop distance (m)."""
+    from agents.baselines import run_oracle_kernel
     from envs.scenarios import make_scenario
 
-    rng = np.random.default_rng(seed)
-    draws = [sample_config(rng, DEFAULT_RANDOMIZATION) for _ in range(n)]
-    return [c for c in draws if feasible(make_scenario(c))]
+    from .benchmark import development_cases
+
+    out = []
+    for case in development_cases(n):
+        ref = run_oracle_kernel(make_scenario(case.config))
+        if ref.success:
+            out.append((case, float(ref.distance_m)))
+    return out
 
 
 #: the paper's own case, which any setting must stop within 40 m without lock-up
 REFERENCE_CASE = "paper-stage1"
 
 
-def _episode(params: dict[str, float], scenario: Any, seed: int) -> Any:
+def _episode(params: dict[str, float], scenario: Any, seed: int,
+             env_kwargs: dict[str, Any] | None = None) -> Any:
     """One episode of the slip controller with `params` on `scenario` (its env settings)."""
     from agents.baselines import SlipController
     from envs.mine_train_env import MineTrainBrakingEnv
@@ -61,7 +65,7 @@ def _episode(params: dict[str, float], scenario: Any, seed: int) -> Any:
     from .evaluation import run_episode
 
     pol = SlipController(**params)
-    env = MineTrainBrakingEnv(scenario=scenario, **pol.env_kwargs)
+    env = MineTrainBrakingEnv(scenario=scenario, **pol.env_kwargs, **dict(env_kwargs or {}))
     try:
         return run_episode(pol, env, seed=seed)[0]
     finally:
@@ -73,45 +77,45 @@ def saves_reference(params: dict[str, float]) -> bool:
     return bool(_episode(params, REFERENCE_CASE, seed=0).success)
 
 
-def score(params: dict[str, float], cases: list[dict[str, Any]]) -> dict[str, float]:
-    """Success rate and mean stop distance (distance run where it did not stop) of one setting
-    (the ground-speed calibration stays at the controller's default)."""
-    ok, dist = 0, []
-    for j, cfg in enumerate(cases):
-        ep = _episode(params, cfg, seed=j)
+def score(params: dict[str, float], cases: list[tuple[Any, float]]) -> dict[str, float]:
+    """Success rate and mean paired stop against the oracle's (stop / oracle - 1, on the
+    cases it stops) of one setting."""
+    ok, paired = 0, []
+    for case, ref in cases:
+        ep = _episode(params, case.config, case.seed, case.env_kwargs)
         ok += int(ep.success)
-        dist.append(ep.stop_distance_m if ep.stop_distance_m is not None else ep.distance_m)
-    return {"success_rate": ok / max(len(cases), 1), "mean_stop_distance_m": float(np.mean(dist))}
+        if ep.success:
+            paired.append(ep.stop_distance_m / ref - 1.0)
+    return {"success_rate": ok / max(len(cases), 1),
+            "paired_stop": float(np.mean(paired)) if paired else float("inf")}
 
 
-def _score_task(task: tuple[dict[str, float], list[dict[str, Any]]]) -> dict[str, Any]:
+def _score_task(task: tuple[dict[str, float], list[tuple[Any, float]]]) -> dict[str, Any]:
     return {**score(*task), "saves_paper_case": saves_reference(task[0])}
 
 
 def run(args: argparse.Namespace) -> int:
     if args.cases < 1:
         raise ValueError(f"--cases must be >= 1, got {args.cases}")
-    cases = tuning_cases(args.cases, args.seed)
+    cases = tuning_cases(args.cases)
     from .sweep import parallel_map
 
-    grid = [{"slip_target": t, "gain_nm": g, "slip_filter": f, "hold_speed_m_s": h,
-             "memory_share": m}
-            for t, g, f, h, m in itertools.product(TARGETS, GAINS, FILTERS, HOLDS, MEMORIES)]
+    grid = [{"slip_target": t, "speed_gain": k, "damping_nm": d, "memory_share": m}
+            for t, k, d, m in itertools.product(TARGETS, SPEED_GAINS, DAMPINGS, MEMORIES)]
     scores = parallel_map(_score_task, [(params, cases) for params in grid], workers=args.workers)
     rows = [{**params, **sc} for params, sc in zip(grid, scores)]
-    rows.sort(key=lambda r: (not r["saves_paper_case"], -r["success_rate"],
-                             r["mean_stop_distance_m"]))
+    rows.sort(key=lambda r: (not r["saves_paper_case"], -r["success_rate"], r["paired_stop"]))
     if args.json:
         print(json.dumps({"cases": len(cases), "best": rows[0], "rows": rows}, indent=1))
         return 0
-    print(f"slip controller on {len(cases)} feasible training-distribution cases "
-          f"(of {args.cases} draws, seed {args.seed}), sensors observation, per axle")
-    print("| slip target | gain N m | slip filter | hold below m/s | torque memory | success | "
-          "mean stop m | saves paper-stage1 |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(f"slip controller on the {len(cases)} oracle-feasible development cases "
+          f"({args.cases} draws per suite), sensors observation, per axle")
+    print("| slip target | speed observer gain | damping N m | torque memory | success | "
+          "stop vs oracle | saves paper-stage1 |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['slip_target']:g} | {r['gain_nm']:g} | {r['slip_filter']:g} | "
-              f"{r['hold_speed_m_s']:g} | {r['memory_share']:g} | {100 * r['success_rate']:.1f} % | "
-              f"{r['mean_stop_distance_m']:.2f} | {'yes' if r['saves_paper_case'] else 'no'} |")
+        print(f"| {r['slip_target']:g} | {r['speed_gain']:g} | {r['damping_nm']:g} | "
+              f"{r['memory_share']:g} | {100 * r['success_rate']:.1f} % | "
+              f"{100 * r['paired_stop']:+.1f} % | {'yes' if r['saves_paper_case'] else 'no'} |")
     print(f"best: {rows[0]}")
     return 0
