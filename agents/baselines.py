@@ -463,8 +463,10 @@ class SlipController(BasePolicy):
             cmd = np.minimum(cmd, st["memory"])
         # below the hold speed the torque is frozen at its recent mean: the slip loop rests
         slow = (v < self.hold_speed)[:, None]
-        st["cap"] = np.where(slow, np.where(np.isinf(st["cap"]), self.hold_share * st["tq_avg"],
-                                            st["cap"]), np.inf)
+        # the hold never holds above the torque memory, nor above the torque of a sliding axle
+        held = np.minimum(self.hold_share * st["tq_avg"], st["memory"])
+        held = np.where(st["sliding"], np.minimum(held, torque), held)
+        st["cap"] = np.where(slow, np.where(np.isinf(st["cap"]), held, st["cap"]), np.inf)
         weight = min(self.dt / HOLD_AVERAGE_S, 1.0)  # of the newest step in the running mean
         st["tq_avg"] = np.where(slow, st["tq_avg"], st["tq_avg"] + weight * (torque - st["tq_avg"]))
         # ... unless the train no longer slows: then the held torque rises (a creeping train

@@ -211,3 +211,15 @@ def test_the_damping_term_sheds_torque_as_the_slip_rises():
     # axle 1's slip rose by half the set point (0.06): 60 N m x 0.5 less; axle 2 is steady
     assert cmds[0.0][0, 0] - cmds[60.0][0, 0] == pytest.approx(30.0)
     assert cmds[0.0][0, 1] == cmds[60.0][0, 1]
+
+
+def test_the_hold_starts_no_higher_than_a_sliding_axles_torque():
+    pol = SlipController(hold_speed_m_s=0.5)
+    st = pol._rows(1, np.array([True]))
+    st["tq_avg"][0] = 1500.0  # the last second's mean, from before the slide
+    st["sliding"][0] = [True, False]  # axle 1 slides as the train passes the hold speed
+    m = {"torque": np.array([[900.0, 1500.0]]), "v": np.array([0.4]),
+         "decel": np.array([1.0]), "slope": np.array([20.0]), "dist_left": np.array([3.0]),
+         "device": np.array([True]), "slip": np.array([[0.2, 0.2, 0.02, 0.02]])}
+    cmd, _ = pol.command_batch(m)
+    assert cmd[0, 0] == 900.0 and cmd[0, 1] == 1500.0
