@@ -338,6 +338,15 @@ class SlipController(BasePolicy):
                  speed_gain: float = 0.1, damping_nm: float = 60.0, action_dim: int = 3,
                  max_torque_nm: float = MAX_TORQUE_NM) -> None:
         super().__init__(action_dim)
+        #: the law's settings as given (constructor argument -> value; :meth:`settings`)
+        self._settings = {
+            "slip_target": slip_target, "gain_nm": gain_nm,
+            "magnet_slope_permille": magnet_slope_permille,
+            "min_slip_speed_m_s": min_slip_speed_m_s, "slip_filter": slip_filter,
+            "hold_speed_m_s": hold_speed_m_s, "calibrate_below_nm": calibrate_below_nm,
+            "hold_share": hold_share, "memory_share": memory_share,
+            "probe_rate_nm_s": probe_rate_nm_s, "speed_gain": speed_gain,
+            "damping_nm": damping_nm, "max_torque_nm": max_torque_nm}
         for name, v in (("slip_target", slip_target), ("gain_nm", gain_nm),
                         ("min_slip_speed_m_s", min_slip_speed_m_s)):
             if not (math.isfinite(v) and v > 0):
@@ -370,6 +379,11 @@ class SlipController(BasePolicy):
         self.name = "slip"
         self._dec = ObsDecoder(SENSOR_OBS_NAMES)
         self.reset()
+
+    def settings(self) -> dict[str, float]:
+        """The constructor settings of this controller (`SlipController(**settings())` is
+        the same law)."""
+        return {k: float(v) for k, v in self._settings.items()}
 
     def bind(self, env: Any) -> "SlipController":
         super().bind(env)
@@ -475,8 +489,8 @@ class SlipController(BasePolicy):
         st["cap"] = np.where(creeping, np.minimum(st["cap"] + STOP_RAMP_NM_S * self.dt,
                                                   self.max_torque_nm), st["cap"])
         # ... and it lets go of an axle that slides all the same (a worse rail under it)
-        st["cap"] = np.where(slow & (s_axle > HOLD_RELEASE_SLIP) & (v > HOLD_RELEASE_SPEED)[:, None],
-                             HOLD_RELEASE_SHARE * st["cap"], st["cap"])
+        let_go = slow & (s_axle > HOLD_RELEASE_SLIP) & (v > HOLD_RELEASE_SPEED)[:, None]
+        st["cap"] = np.where(let_go, HOLD_RELEASE_SHARE * st["cap"], st["cap"])
         cmd = np.where(slow, st["cap"], cmd)
         projected = v * v / (2.0 * np.maximum(m["decel"], 1e-3))
         want = (m["slope"] >= self.magnet_slope) | (s_axle >= tgt).any(axis=1) \

@@ -44,22 +44,16 @@ FEATURES = 2
 ENV_KWARGS = {"observation": "sensors", "per_axle": True}
 
 
-#: the inner loop's settings (SlipController arguments) that a model's meta records
-INNER_LOOP_SETTINGS = ("gain_nm", "magnet_slope_permille", "min_slip_speed_m_s", "slip_filter",
-                       "hold_speed_m_s", "calibrate_below_nm", "hold_share", "memory_share",
-                       "probe_rate_nm_s", "speed_gain", "damping_nm")
+#: the inner loop's settings (SlipController arguments) that a model's meta records: all but
+#: the set point, which the policy sets, and the torque cap, which the env sets
+INNER_LOOP_SETTINGS = tuple(k for k in SlipController().settings()
+                            if k not in ("slip_target", "max_torque_nm"))
 
 
 def inner_loop_settings(slip: SlipController | None = None) -> dict[str, float]:
     """The settings of the slip controller under the learned targets (default: its defaults)."""
-    s = slip or SlipController()
-    attrs = {"gain_nm": s.gain_nm, "magnet_slope_permille": s.magnet_slope,
-             "min_slip_speed_m_s": s.min_slip_speed, "slip_filter": s.slip_filter,
-             "hold_speed_m_s": s.hold_speed, "calibrate_below_nm": s.calibrate_below,
-             "hold_share": s.hold_share, "memory_share": s.memory_share,
-             "probe_rate_nm_s": s.probe_rate, "speed_gain": s.speed_gain,
-             "damping_nm": s.damping_nm}
-    return {k: float(attrs[k]) for k in INNER_LOOP_SETTINGS}
+    settings = (slip or SlipController()).settings()
+    return {k: settings[k] for k in INNER_LOOP_SETTINGS}
 
 
 def controller_meta() -> dict[str, Any]:

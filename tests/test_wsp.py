@@ -223,3 +223,11 @@ def test_the_hold_starts_no_higher_than_a_sliding_axles_torque():
          "device": np.array([True]), "slip": np.array([[0.2, 0.2, 0.02, 0.02]])}
     cmd, _ = pol.command_batch(m)
     assert cmd[0, 0] == 900.0 and cmd[0, 1] == 1500.0
+
+
+def test_settings_give_back_the_same_law():
+    pol = SlipController(slip_target=0.05, damping_nm=0.0, speed_gain=1.0, max_torque_nm=1500.0)
+    again = SlipController(**pol.settings())
+    assert again.settings() == pol.settings()
+    assert (again.slip_target, again.damping_nm, again.speed_gain, again.max_torque_nm) == \
+        (0.05, 0.0, 1.0, 1500.0)
