@@ -282,6 +282,12 @@ MEMORY_FIELDS: dict[str, tuple[tuple[int, ...], Any]] = {
 }
 
 
+def axle_slip(slip: np.ndarray) -> np.ndarray:
+    """Per-axle slip (B, 2) from the slips of the four wheels (B, 4): the mean of each axle's
+    two wheels (they turn together on a stiff axle; the mean halves the noise variance)."""
+    return np.column_stack([slip[:, 0:2].mean(axis=1), slip[:, 2:4].mean(axis=1)])
+
+
 def measured_slip(v: np.ndarray, wheel_speed: np.ndarray) -> np.ndarray:
     """Relative slip per wheel from the ground-speed sensor `v` (B,) and the wheel
     circumferential speeds (B, 4): (v - omega r) / sqrt(v^2 + v_eps^2), as the model's."""
@@ -356,16 +362,14 @@ class SlipController(BasePolicy):
         if not (math.isfinite(slip_filter) and 0 < slip_filter <= 1):
             raise ValueError(f"slip_filter must be in (0, 1], got {slip_filter!r}")
         for name, v in (("hold_speed_m_s", hold_speed_m_s),
-                        ("calibrate_below_nm", calibrate_below_nm)):
+                        ("calibrate_below_nm", calibrate_below_nm),
+                        ("probe_rate_nm_s", probe_rate_nm_s), ("damping_nm", damping_nm)):
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be >= 0, got {v!r}")
         for name, v in (("hold_share", hold_share), ("memory_share", memory_share),
                         ("speed_gain", speed_gain)):
             if not (math.isfinite(v) and 0 < v <= 1):
                 raise ValueError(f"{name} must be in (0, 1], got {v!r}")
-        for name, v in (("probe_rate_nm_s", probe_rate_nm_s), ("damping_nm", damping_nm)):
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be >= 0, got {v!r}")
         self.slip_target, self.gain_nm = float(slip_target), float(gain_nm)
         self.min_slip_speed = float(min_slip_speed_m_s)
         self.slip_filter, self.hold_speed = float(slip_filter), float(hold_speed_m_s)
@@ -415,8 +419,9 @@ class SlipController(BasePolicy):
         return m
 
     def _estimate(self, m: dict[str, np.ndarray], st: dict[str, np.ndarray]) -> None:
-        """One step of the calibration and the slip filter on the memory `st` (updated in
-        place); corrects ``m["v"]`` and sets ``m["slip"]``."""
+        """One step of the calibration, the body-speed observer and the slip filter on the
+        memory `st` (updated in place); sets ``m["v"]`` to the observed speed and
+        ``m["slip"]``."""
         cal = st["calibrating"] & (m["torque"].max(axis=1) < self.calibrate_below)
         st["calibrating"] = cal
         st["ws_sum"][cal] += m["wheel_speed"][cal].mean(axis=1)
@@ -449,9 +454,7 @@ class SlipController(BasePolicy):
         `target`: the slip set point, a scalar or per axle (B, 2); default `slip_target`."""
         st = self._state
         slip, torque, v = m["slip"], m["torque"], m["v"]
-        # the two wheels of an axle turn together (a stiff axle): their mean slip halves
-        # the variance of the speed noise
-        s_axle = np.column_stack([slip[:, 0:2].mean(axis=1), slip[:, 2:4].mean(axis=1)])
+        s_axle = axle_slip(slip)
         tgt = np.broadcast_to(self.slip_target if target is None else target, s_axle.shape)
         # at low speed the target is a slip velocity of at least min_slip_speed: the relative
         # slip of a slow train is noisy, and its adhesion peak moves to large slips
@@ -501,7 +504,7 @@ class SlipController(BasePolicy):
 
     def sensed(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         """The quantities the law reads, decoded from a batch of `sensors` observations (the
-        slip comes from :meth:`update`, on the calibrated ground speed)."""
+        slip and the observed body speed come from :meth:`update`)."""
         d = self._dec
         v = d.get(obs, "speed")
         ws = np.column_stack([d.get(obs, f"wheel_speed_{w}") for w in ("11", "12", "21", "22")])

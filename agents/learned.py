@@ -25,7 +25,7 @@ from gymnasium import spaces
 
 from envs.observation import SENSOR_OBS_NAMES
 
-from .baselines import CONTROL_STEP_S, ObsDecoder, SlipController, encode, env_setting
+from .baselines import CONTROL_STEP_S, ObsDecoder, SlipController, axle_slip, encode, env_setting
 
 #: the kind recorded in a model's meta (``controller``)
 CONTROLLER = "slip-setpoint"
@@ -108,9 +108,8 @@ class SetpointCore:
     def step_means(m: Mapping[str, np.ndarray]) -> np.ndarray:
         """What the running means follow (n, N_MEANS): each axle's mean slip (in units of
         0.1), each axle's torque (in units of 2000 N m) and the deceleration (m/s^2)."""
-        s = np.clip(m["slip"], -2.0, 2.0)
-        return np.column_stack([s[:, 0:2].mean(axis=1) / 0.1, s[:, 2:4].mean(axis=1) / 0.1,
-                                m["torque"] / 2000.0, m["decel"]])
+        s = axle_slip(np.clip(m["slip"], -2.0, 2.0))
+        return np.column_stack([s / 0.1, m["torque"] / 2000.0, m["decel"]])
 
     def means(self, m: Mapping[str, np.ndarray], prev: np.ndarray,
               starts: np.ndarray) -> np.ndarray:

@@ -23,31 +23,22 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 from machine import header  # noqa: E402  (bench/machine.py, beside this script)
 
-from train.benchmark import SUITES, development_cases  # noqa: E402
-from envs.scenarios import make_scenario  # noqa: E402
+from train.benchmark import SUITES, feasible_development_cases  # noqa: E402
 
 
-def cases(n: int) -> list[tuple]:
-    return [(c.suite, c.index, c.config, c.env_kwargs, c.seed) for c in development_cases(n)]
-
-
-def run(task: tuple) -> dict | None:
-    from agents.baselines import run_oracle_kernel
+def run(task: tuple) -> dict:
     from agents.loading import load_policy
     from train.evaluation import _policy_env_kwargs, make_env, run_episode
 
-    spec, (suite, i, cfg, kw, seed) = task
-    ref = run_oracle_kernel(make_scenario(cfg))
-    if not ref.success:
-        return None
+    spec, (case, ref) = task
     pol = load_policy(spec)
-    env = make_env(cfg, **_policy_env_kwargs(pol, kw))
+    env = make_env(case.config, **_policy_env_kwargs(pol, case.env_kwargs))
     try:
-        ep, _ = run_episode(pol, env, seed)
+        ep, _ = run_episode(pol, env, case.seed)
     finally:
         env.close()
-    return {"suite": suite, "i": i, "ok": ep.success, "stop": ep.stop_distance_m,
-            "ref": ref.distance_m, "lock": ep.lock_time_share > 0, "end": ep.end_reason,
+    return {"suite": case.suite, "i": case.index, "ok": ep.success, "stop": ep.stop_distance_m,
+            "ref": ref, "lock": ep.lock_time_share > 0, "end": ep.end_reason,
             "dist": ep.distance_m}
 
 
@@ -57,10 +48,10 @@ def main() -> None:
     ap.add_argument("--cases", type=int, default=100, help="draws per suite (default 100)")
     args = ap.parse_args()
     print(header())
-    all_cases = cases(args.cases)
+    feasible = feasible_development_cases(args.cases)  # the oracle once per case
     for spec in args.specs:
         with mp.get_context("fork").Pool(2) as pool:
-            res = [r for r in pool.map(run, [(spec, c) for c in all_cases], chunksize=4) if r]
+            res = pool.map(run, [(spec, c) for c in feasible], chunksize=4)
         print(f"{spec}:")
         for suite in (*SUITES, "all"):
             rs = [r for r in res if suite in ("all", r["suite"])]

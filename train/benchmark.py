@@ -163,6 +163,19 @@ def development_cases(n: int = DEFAULT_CASES, suites: Sequence[str] = SUITES) ->
     return out
 
 
+def feasible_development_cases(n: int = DEFAULT_CASES) -> list[tuple[Case, float]]:
+    """The oracle-feasible cases among the development set's `n` draws per suite, each with
+    the oracle's stop distance (m): what `tune-slip` and bench/dev_set.py score against."""
+    from agents.baselines import run_oracle_kernel
+
+    out = []
+    for case in development_cases(n):
+        ref = run_oracle_kernel(make_scenario(case.config))
+        if ref.success:
+            out.append((case, float(ref.distance_m)))
+    return out
+
+
 # ---------------------------------------------------------------------------
 # episodes (one process runs a chunk of cases for every policy)
 # ---------------------------------------------------------------------------

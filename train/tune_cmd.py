@@ -36,22 +36,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def tuning_cases(n: int) -> list[tuple[Any, float]]:
-    """The oracle-feasible development cases among `n` draws per suite, each with the
-    oracle's stop distance (m)."""
-    from agents.baselines import run_oracle_kernel
-    from envs.scenarios import make_scenario
-
-    from .benchmark import development_cases
-
-    out = []
-    for case in development_cases(n):
-        ref = run_oracle_kernel(make_scenario(case.config))
-        if ref.success:
-            out.append((case, float(ref.distance_m)))
-    return out
-
-
 #: the paper's own case, which any setting must stop within 40 m without lock-up
 REFERENCE_CASE = "paper-stage1"
 
@@ -95,9 +79,11 @@ def _score_task(task: tuple[dict[str, float], list[tuple[Any, float]]]) -> dict[
 
 
 def run(args: argparse.Namespace) -> int:
+    from .benchmark import feasible_development_cases
+
     if args.cases < 1:
         raise ValueError(f"--cases must be >= 1, got {args.cases}")
-    cases = tuning_cases(args.cases)
+    cases = feasible_development_cases(args.cases)
     from .sweep import parallel_map
 
     grid = [{"slip_target": t, "speed_gain": k, "damping_nm": d, "memory_share": m}
