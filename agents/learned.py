@@ -12,7 +12,9 @@ from how the train answers. The magnet follows the slip controller's rule.
 :class:`SetpointCore` is that fixed part for N trains (history, targets, inner loop). The
 training wraps the env with it (:class:`SetpointVecEnv`, an SB3 ``VecEnvWrapper``); the
 shipped model runs through the same core (:class:`LearnedSlipPolicy`), so training and
-deployment compute the same features and actions.
+deployment compute the same features and actions. Only the training may add two privileged
+signals (docs/benchmark.md): a dense reward for targets near the true adhesion peak
+(`peak_shaping`) and the oracle's return as each episode's baseline (`oracle_baseline`).
 """
 
 from __future__ import annotations
@@ -31,8 +33,8 @@ from .baselines import CONTROL_STEP_S, ObsDecoder, SlipController, axle_slip, en
 CONTROLLER = "slip-setpoint"
 #: the learned slip targets lie in this range, log-uniformly over the action -1..1; its
 #: geometric centre (action 0, where PPO starts) is the slip controller's tuned set point
-#: 0.06; it spans a dirty rail's peak (0.02-0.03) to a wet one's (0.1-0.2)
-TARGET_RANGE = (0.03, 0.12)
+#: 0.06; it spans a dirty rail's peak (0.02-0.03 at speed) to most of a wet one's (0.14-0.24)
+TARGET_RANGE = (0.02, 0.18)
 #: control steps of history the policy sees (the current one included)
 STACK = 4
 #: the running means among the features (SetpointCore.means) and their time constant, s
@@ -198,13 +200,49 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
     ``per_axle=True`` (:data:`ENV_KWARGS`); observations are the stacked features."""
 
     def __init__(self, venv: Any, stack: int = STACK,
-                 sensor_randomization: Mapping[str, Any] | None = None, seed: int = 0) -> None:
+                 sensor_randomization: Mapping[str, Any] | None = None, seed: int = 0,
+                 oracle_baseline: bool = False, peak_shaping: float = 0.0) -> None:
         self.core = SetpointCore(venv.num_envs, stack=stack,
                                  dt=env_setting(venv, "dt", CONTROL_STEP_S))
         super().__init__(venv, observation_space=self.core.observation_space,
                          action_space=self.core.action_space)
         self.sensors = (SensorRandomization(venv.num_envs, **dict(sensor_randomization), seed=seed)
                         if sensor_randomization else None)
+        self.oracle_baseline = bool(oracle_baseline)
+        self.peak_shaping = float(peak_shaping)
+        if not (math.isfinite(self.peak_shaping) and self.peak_shaping >= 0):
+            raise ValueError(f"peak_shaping must be >= 0, got {peak_shaping!r}")
+        self._core_env = _batch_core(venv) if self.peak_shaping > 0 else None
+        if self.peak_shaping > 0 and self._core_env is None:
+            raise ValueError("peak_shaping needs the native batched env (envs.sb3_vec)")
+        if self.oracle_baseline:
+            self.weights = dict(env_setting(venv, "reward_weights", None) or {})
+            self.margin_m = float(env_setting(venv, "overshoot_margin_m", 10.0))
+            self.max_torque_nm = float(env_setting(venv, "max_torque_nm", 2000.0))
+            if not self.weights:
+                raise ValueError("oracle_baseline needs the env's reward_weights")
+
+    def baseline(self, scenario: Mapping[str, Any]) -> float:
+        """The return of the oracle's run of `scenario` under the env's reward weights: an
+        action-independent baseline of the episode (`oracle_baseline`). Subtracted from an
+        episode's last reward, it leaves the return the policy gains or loses against the
+        bound; the optimal policy is the same, but most of the return's spread between
+        scenarios (feasible or not, short or long stops) is gone, and with it most of the
+        value function's error near the feasibility boundary, where the targets matter."""
+        from envs.rules import BRAKING_PATH_LIMIT_M as lim
+        from envs.scenarios import make_scenario
+
+        from .baselines import run_oracle_kernel
+
+        cfg = {k: v for k, v in scenario.items() if k != "name"}
+        run = run_oracle_kernel(make_scenario(cfg), dt=self.core.slip.dt,
+                                max_torque_nm=self.max_torque_nm)
+        w = self.weights
+        if run.success:
+            return w["stop_bonus"] + w["stop_margin"] * (lim - run.distance_m) / lim
+        if run.stopped and run.distance_m <= lim + self.margin_m:
+            return -w["overshoot"] * max(run.distance_m - lim, 0.0)
+        return -w["failure"] - w["overshoot"] * self.margin_m
 
     def _read(self, obs: np.ndarray, starts: np.ndarray) -> np.ndarray:
         """The observations as the (randomized) sensors read them; new draws at starts."""
@@ -218,10 +256,29 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
         return self.core.observe(self._read(self.venv.reset(), starts), starts)
 
     def step_async(self, actions: np.ndarray) -> None:
+        self._targets = targets_from_action(actions)
         self.venv.step_async(self.core.act(actions))
+
+    def shaping(self) -> np.ndarray:
+        """The privileged training reward of `peak_shaping` (n,): minus the weight times the
+        mean over the axles of ln(target / peak)^2, the peak being the true slip of the
+        adhesion peak (the mean of the axle's wheels, within TARGET_RANGE), while the train
+        is faster than the slip controller's hold speed (slower, the targets do nothing).
+        A dense, immediate signal for a target near the peak; the shipped policy never sees
+        the peak."""
+        from envs.physics.measure import MI
+
+        batch = self._core_env.batch
+        pk = np.clip(batch.axle_peak_slips(), *TARGET_RANGE)
+        meas = batch.meas
+        err = np.log(self._targets / pk) ** 2
+        fast = meas[:, MI["v"]] > self.core.slip.hold_speed
+        return np.where(fast, -self.peak_shaping * err.mean(axis=1), 0.0)
 
     def step_wait(self) -> Any:
         obs, rewards, dones, infos = self.venv.step_wait()
+        if self.peak_shaping > 0:  # the rows that ended were reset: their peaks are new
+            rewards = rewards + np.where(dones, 0.0, self.shaping()).astype(rewards.dtype)
         for b in np.flatnonzero(dones):
             term = infos[b].get("terminal_observation")
             if term is not None:
@@ -229,8 +286,21 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
                 if self.sensors is not None:  # the ended episode's sensors
                     term = self.sensors.apply(term[None], np.array([b]))[0]
                 infos[b]["terminal_observation"] = self.core.peek(int(b), term)
+            if self.oracle_baseline:
+                rewards[b] -= self.baseline(infos[b]["scenario"])
         starts = np.asarray(dones, dtype=bool)
         return self.core.observe(self._read(obs, starts), starts), rewards, dones, infos
+
+
+def _batch_core(venv: Any) -> Any:
+    """The batched env core under an SB3 VecEnv (through ``.venv``), or None."""
+    v = venv
+    while v is not None:
+        core = getattr(v, "core", None)
+        if core is not None and hasattr(core, "batch"):
+            return core
+        v = getattr(v, "venv", None)
+    return None
 
 
 class LearnedSlipPolicy:

@@ -236,3 +236,118 @@ def test_the_running_means_start_at_the_first_step_and_follow_at_the_control_ste
     after = core.means(m2, first, np.array([False]))
     w = core.slip.dt / MEANS_S
     assert after[0, 4] == pytest.approx(0.5 + w * 1.0) and np.allclose(after[0, :4], first[0, :4])
+
+
+# ---------------------------------------------------------------------------
+# the privileged training signals: peak shaping and the oracle baseline
+# ---------------------------------------------------------------------------
+def _wrapped(scenario, n=2, **kw):
+    from agents.learned import SetpointVecEnv
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    venv = VecMonitor(MineTrainBrakingSB3VecEnv(num_envs=n, scenario=scenario, **ENV_KWARGS))
+    venv.seed(0)
+    w = SetpointVecEnv(venv, **kw)
+    w.reset()
+    return w
+
+
+def test_axle_peak_slips_are_the_creep_laws_peaks_at_the_wheels_loads():
+    """The training signal's peak (the compiled per-axle search on the raw state) against
+    the model's peak search at the measured load and wheel speed of each wheel."""
+    from envs.physics.measure import MI
+    from envs.physics.model import peak_creep_force
+    from envs.physics.params import P_v_eps, pack
+    from envs.scenarios import make_scenario
+
+    for rail, lo, hi in (("dirty", 0.015, 0.04), ("wet", 0.1, 0.35)):
+        w = _wrapped({"rail": rail, "speed_m_s": 3.5, "slope_permille": 20.0}, n=1,
+                     peak_shaping=1.0)
+        for _ in range(15):
+            w.step(np.zeros((1, 2), np.float32))
+        batch = w._core_env.batch
+        got = batch.axle_peak_slips()[0]
+        p = pack(make_scenario({"rail": rail, "speed_m_s": 3.5, "slope_permille": 20.0}).params())
+        m = batch.meas[0]
+        want = []
+        for axle in (("11", "12"), ("21", "22")):
+            s = []
+            for wh in axle:
+                vw = m[MI[f"wheel_v_{wh}"]]
+                u = peak_creep_force(p, m[MI[f"load_{wh}"]], vw, 0.4)[1]
+                s.append(u / np.hypot(vw, p[P_v_eps]))
+            want.append(np.mean(s))
+        assert np.allclose(got, want, rtol=1e-3), (rail, got, want)
+        assert lo < got.mean() < hi, (rail, got)  # a dirty rail peaks at a small slip
+
+
+def test_peak_shaping_is_zero_at_the_peak_and_grows_with_the_log_distance():
+    w = _wrapped({"rail": "dirty", "speed_m_s": 3.5}, n=1, peak_shaping=0.5)
+    w.step(np.zeros((1, 2), np.float32))
+    pk = np.clip(w._core_env.batch.axle_peak_slips(), *TARGET_RANGE)
+    w._targets = pk.copy()
+    assert w.shaping()[0] == pytest.approx(0.0, abs=1e-12)
+    w._targets = 2.0 * pk
+    assert w.shaping()[0] == pytest.approx(-0.5 * np.log(2.0) ** 2)
+    # the reward the learner gets carries it: a far target earns less than the peak's
+    far = w.step(np.ones((1, 2), np.float32))[1][0]
+    plain = _wrapped({"rail": "dirty", "speed_m_s": 3.5}, n=1)
+    plain.step(np.zeros((1, 2), np.float32))
+    assert far < plain.step(np.ones((1, 2), np.float32))[1][0]
+
+
+def test_the_oracle_baseline_is_subtracted_once_per_episode():
+    from agents.baselines import run_oracle_kernel
+    from envs.config import DEFAULT_REWARD_WEIGHTS as W
+    from envs.scenarios import make_scenario
+
+    sc = {"rail": "dry", "speed_m_s": 3.0, "slope_permille": 10.0, "mass_t": 40.0}
+    ref = run_oracle_kernel(make_scenario(sc))
+    assert ref.success
+    totals = []
+    for baseline in (False, True):
+        w = _wrapped(sc, n=1, oracle_baseline=baseline)
+        total = 0.0
+        for _ in range(600):
+            _, r, done, infos = w.step(np.zeros((1, 2), np.float32))
+            total += float(r[0])
+            if done[0]:
+                break
+        assert done[0]
+        totals.append(total)
+        if baseline:
+            assert w.baseline(infos[0]["scenario"]) == pytest.approx(
+                W["stop_bonus"] + W["stop_margin"] * (40.0 - ref.distance_m) / 40.0)
+    assert totals[0] - totals[1] == pytest.approx(
+        W["stop_bonus"] + W["stop_margin"] * (40.0 - ref.distance_m) / 40.0, rel=1e-5)
+    # a train no controller stops within 40 m + margin: the baseline is the failure's return
+    heavy = {"rail": "dirty", "speed_m_s": 4.5, "slope_permille": 50.0, "mass_t": 250.0,
+             "device_available": False}
+    assert w.baseline(heavy) == pytest.approx(-W["failure"] - W["overshoot"] * 10.0)
+
+
+def test_the_training_signals_refuse_bad_settings():
+    from agents.learned import SetpointVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    with pytest.raises(ValueError, match="peak_shaping"):
+        _wrapped("slope-10", peak_shaping=-1.0)
+    dummy = DummyVecEnv([lambda: make_env("slope-10", **ENV_KWARGS)])
+    with pytest.raises(ValueError, match="batched env"):
+        SetpointVecEnv(dummy, peak_shaping=0.5)
+    from train.training import _wrap_controller
+
+    with pytest.raises(ValueError, match="slip-setpoint"):
+        _wrap_controller(dummy, "direct", oracle_baseline=True)
+
+
+@pytest.mark.parametrize("bad", [{"oracle_baseline": "yes"}, {"peak_shaping": -0.5},
+                                 {"peak_shaping": float("nan")}, {"peak_shaping": "0.5"}])
+def test_bad_training_signals_are_refused_before_the_run_folder_is_touched(tmp_path, bad):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "keep.txt").write_text("x")
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        train("ppo", 256, "slope-10", out=out, controller="slip-setpoint", hyperparams=bad,
+              overwrite=True, progress_bar=False, eval_freq=0)
+    assert (out / "keep.txt").exists()

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import pickle
 import shlex
@@ -58,7 +59,7 @@ CONFIG_DIR = Path(__file__).with_name("config")
 #: keys of the yaml that are not algorithm constructor arguments
 _NON_ALGO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "env_kwargs", "eval_freq",
                   "n_eval_envs", "checkpoint_freq", "torch_threads", "numba_threads",
-                  "sensor_randomization")
+                  "sensor_randomization", "oracle_baseline", "peak_shaping")
 #: checkpoints per run unless asked for another number
 DEFAULT_CHECKPOINTS = 10
 class TrainingInterrupted(KeyboardInterrupt):
@@ -130,7 +131,8 @@ def _now() -> str:
 # ---------------------------------------------------------------------------
 def make_vec(n_envs: int, scenario: Any, seed: int, env_kwargs: Mapping[str, Any],
              controller: str = "direct",
-             sensor_randomization: Mapping[str, Any] | None = None) -> Any:
+             sensor_randomization: Mapping[str, Any] | None = None,
+             oracle_baseline: bool = False, peak_shaping: float = 0.0) -> Any:
     """An SB3 VecEnv of `n_envs` trains: the native batched env through its SB3 adapter
     when `envs.sb3_vec` provides one, else a DummyVecEnv of single envs; with the
     ``slip-setpoint`` controller its actions are slip targets (`agents.learned`)."""
@@ -153,23 +155,28 @@ def make_vec(n_envs: int, scenario: Any, seed: int, env_kwargs: Mapping[str, Any
 
     if not _has_monitor(venv):
         venv = VecMonitor(venv)
-    return _wrap_controller(venv, controller, sensor_randomization, seed)
+    return _wrap_controller(venv, controller, sensor_randomization, seed, oracle_baseline,
+                            peak_shaping)
 
 
 def _wrap_controller(venv: Any, controller: str,
                      sensor_randomization: Mapping[str, Any] | None = None,
-                     seed: int = 0) -> Any:
+                     seed: int = 0, oracle_baseline: bool = False,
+                     peak_shaping: float = 0.0) -> Any:
     """The VecEnv the learner sees: the env itself, or its slip-target wrapper (with the
-    yaml's `sensor_randomization` of the training sensors, if any)."""
+    yaml's `sensor_randomization` of the training sensors and its privileged training
+    signals `oracle_baseline` and `peak_shaping`, if any)."""
     if controller == "direct":
-        if sensor_randomization:
-            raise ValueError("sensor_randomization needs the slip-setpoint controller")
+        if sensor_randomization or oracle_baseline or peak_shaping:
+            raise ValueError("sensor_randomization, oracle_baseline and peak_shaping need the "
+                             "slip-setpoint controller")
         return venv
     from agents.learned import CONTROLLER, SetpointVecEnv
 
     if controller != CONTROLLER:
         raise ValueError(f"controller must be 'direct' or {CONTROLLER!r}, got {controller!r}")
-    return SetpointVecEnv(venv, sensor_randomization=sensor_randomization, seed=seed)
+    return SetpointVecEnv(venv, sensor_randomization=sensor_randomization, seed=seed,
+                          oracle_baseline=oracle_baseline, peak_shaping=peak_shaping)
 
 
 def _has_monitor(venv: Any) -> bool:
@@ -358,19 +365,26 @@ def _sigint_handled_by(handler: Any):
             signal.signal(signal.SIGINT, old)
 
 
-def _compile_kernels(scenario: Any, env_kwargs: Mapping[str, Any], controller: str) -> None:
+def _compile_kernels(scenario: Any, env_kwargs: Mapping[str, Any], controller: str,
+                     oracle_baseline: bool = False, peak_shaping: float = 0.0) -> None:
     """Compile the env's numba kernels (or load them from numba's cache) before learning
     starts, with Ctrl-C deferred to the end. A SIGINT that lands inside LLVM's compile
     callbacks kills the process (a segfault, rc -11) instead of raising KeyboardInterrupt;
     on a fresh checkout the first steps compile for a minute. Throwaway envs (the batched
     kernel of the training env, the single train of the evaluation env) take one step;
-    they draw nothing the run uses."""
+    they draw nothing the run uses; the training signals' kernels (the peak search, the
+    oracle's run) compile with them."""
     pending: list[int] = []
     with _sigint_handled_by(lambda signum, frame: pending.append(signum)):
-        venv = make_vec(2, scenario, 0, env_kwargs, controller)
+        venv = make_vec(2, scenario, 0, env_kwargs, controller, None, False, peak_shaping)
         venv.reset()
         venv.step(np.zeros((2, *venv.action_space.shape), dtype=np.float32))
         venv.close()
+        if oracle_baseline:
+            from agents.baselines import run_oracle_kernel
+            from envs.scenarios import make_scenario
+
+            run_oracle_kernel(make_scenario(scenario if scenario is not None else "slope-10"))
         env = make_env(scenario, **dict(env_kwargs))
         env.reset(seed=0)
         env.step(np.zeros(env.action_space.shape, dtype=env.action_space.dtype))
@@ -390,6 +404,19 @@ def _save_interrupted(model: Any, vecnorm: Any, out: Path,
     return TrainingInterrupted(path, done)
 
 
+def training_signals(hp: Mapping[str, Any]) -> tuple[bool, float]:
+    """The yaml's privileged training signals of the slip-setpoint controller, checked:
+    `oracle_baseline` (a bool) and `peak_shaping` (a weight >= 0)."""
+    base = hp.get("oracle_baseline", False)
+    if not isinstance(base, (bool, np.bool_)):
+        raise ValueError(f"oracle_baseline must be true or false, got {base!r}")
+    shaping = hp.get("peak_shaping", 0.0)
+    if isinstance(shaping, bool) or not isinstance(shaping, (int, float, np.number)) \
+            or not math.isfinite(shaping) or shaping < 0:
+        raise ValueError(f"peak_shaping must be a number >= 0, got {shaping!r}")
+    return bool(base), float(shaping)
+
+
 def _new_meta(algo: str, hp: Mapping[str, Any], controller: str, scenario: Any, seed: int,
               n_envs: int | None, timesteps: int | None) -> dict[str, Any]:
     """The meta of a new run: its id, settings (the learned controller's env settings on top
@@ -400,7 +427,8 @@ def _new_meta(algo: str, hp: Mapping[str, Any], controller: str, scenario: Any, 
         from agents.learned import ENV_KWARGS, controller_meta
 
         env_kwargs = {**env_kwargs, **ENV_KWARGS}
-        extra = {**controller_meta(), "sensor_randomization": hp.get("sensor_randomization")}
+        extra = {**controller_meta(), "sensor_randomization": hp.get("sensor_randomization"),
+                 **dict(zip(("oracle_baseline", "peak_shaping"), training_signals(hp)))}
     total = int(timesteps if timesteps is not None else float(hp.get("n_timesteps", 200_000)))
     return {"run_id": uuid.uuid4().hex, "algo": algo, "env_id": ENV_ID, "env_kwargs": env_kwargs,
             "observation": env_kwargs.get("observation", "full"), "controller": controller,
@@ -463,6 +491,7 @@ def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any 
     setpoint_yaml = CONFIG_DIR / f"{algo}_setpoint.yaml"
     hp = load_hyperparams(algo, setpoint_yaml if controller != "direct" else None)
     hp.update(dict(hyperparams or {}))
+    baseline, shaping = training_signals(hp)  # checked before the run folder is touched
     if plan is None:
         prepare_run_folder(out, overwrite=overwrite)  # refuses a used folder, or clears it
         state, done = None, 0
@@ -483,11 +512,11 @@ def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any 
         import numba
 
         numba.set_num_threads(min(int(hp["numba_threads"]), numba.config.NUMBA_NUM_THREADS))
-    _compile_kernels(scenario, env_kwargs, controller)
+    _compile_kernels(scenario, env_kwargs, controller, baseline, shaping)
     set_random_seed(seed + done)  # a resumed run does not replay its first episodes
 
     venv = make_vec(n_envs, scenario, seed + done, env_kwargs, controller,
-                    hp.get("sensor_randomization"))
+                    hp.get("sensor_randomization"), baseline, shaping)
     norm = hp.get("normalize", True)
     norm_kw = dict(norm) if isinstance(norm, Mapping) else {"norm_obs": bool(norm),
                                                               "norm_reward": bool(norm)}

@@ -140,3 +140,11 @@ class TrainBatch:
     def packed(self, b: int) -> np.ndarray:
         """The packed parameters of train `b` (a view; layout private to envs.physics)."""
         return self._P[b]
+
+    def axle_peak_slips(self, slip_cap: float = 0.4) -> np.ndarray:
+        """The true slip at each axle's adhesion peak, (B, 2) (`oracle.axle_peak_slips`)."""
+        from .oracle import axle_peak_slips
+
+        out = np.zeros((self._S.shape[0], 2))
+        axle_peak_slips(self._S, self._P, float(slip_cap), out)
+        return out

@@ -60,6 +60,34 @@ def oracle_torque(s: np.ndarray, p: np.ndarray, slip_cap: float, margin: float,
         out[i] = min(max(best + inertia, 0.0), p[P_M_max])
 
 
+@nb.njit(cache=True)
+def axle_peak_slips(S: np.ndarray, P: np.ndarray, slip_cap: float, out: np.ndarray) -> None:
+    """The relative slip at the adhesion peak of each axle of trains S (B, NS) with packed
+    parameters P (B, NP) -> out (B, 2): per axle the mean over its two wheels of the slip
+    where the creep force peaks, at the wheel's true load and speed on the rail under it
+    (capped at `slip_cap`). Privileged: a training signal, never an observation."""
+    acc = np.empty(M.NQ)
+    act = np.empty(6)
+    aux = np.empty(M.NA)
+    mag = np.empty(4)
+    Mc = np.empty(2)
+    for b in range(S.shape[0]):
+        s, p = S[b], P[b]
+        for k in range(4):
+            mag[k] = 1.0 if s[M.ILAM + k] > 0.0 else 0.0
+        Mc[0], Mc[1] = s[M.IM], s[M.IM + 1]
+        M.evaluate(s, Mc, mag, p, acc, act, aux)
+        for i in range(2):
+            tot = 0.0
+            for n in range(2):
+                k = 2 * i + n
+                vw = s[M.NQ + M.IXW + k]
+                u = M.peak_creep_force_at(p, M.wheel_x(s, p, k), aux[M.A_N + k], vw,
+                                          slip_cap, 40)[1]
+                tot += u / np.sqrt(vw * vw + p[M.P_v_eps] ** 2)
+            out[b, i] = 0.5 * tot
+
+
 def oracle_command(state: np.ndarray, p: np.ndarray, slip_cap: float, margin: float,
                    max_torque_nm: float) -> np.ndarray:
     """The oracle's torque per axle (2,) at a train's state and packed parameters

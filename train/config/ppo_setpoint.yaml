@@ -19,14 +19,23 @@ MineTrainBraking-v0:
   max_grad_norm: 0.5
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-1.0)"
   # a larger reward for the margin left to the 40 m mark pulls the targets toward the peak,
-  # a larger lock-up penalty keeps them off the far side of it;
+  # a larger lock-up penalty (300 per second) keeps them off the far side of it;
   # the default randomization, with masses from 0 t (a locomotive alone) instead of 20 t
-  env_kwargs: "dict(reward_weights=dict(stop_margin=100.0, lock=100.0), randomize=dict(slope_permille=(0.0, 50.0), mass_t=(0.0, 250.0), rail=['dry', 'wet', 'dirty', 'sanded'], speed_m_s=(1.5, 4.5), device_available=[True, True, True, False]))"
+  env_kwargs: "dict(reward_weights=dict(stop_margin=100.0, lock=300.0), randomize=dict(slope_permille=(0.0, 50.0), mass_t=(0.0, 250.0), rail=['dry', 'wet', 'dirty', 'sanded'], speed_m_s=(1.5, 4.5), device_available=[True, True, True, False]))"
   # optional domain randomization of the training sensors, per train and episode
   # (agents.learned.SensorRandomization), e.g. extra speed noise up to 0.009 in scaled units
   # (0.045 m/s on top of the env's 0.02 m/s) and a ground-speed bias of up to 3 % both ways:
   #   sensor_randomization: "dict(noise=(0.0, 0.009), speed_bias=(-0.03, 0.03))"
   # (tried for the shipped seeds: no better on the development set, docs/benchmark.md)
-  eval_freq: 50000
+  # privileged training signals (agents.learned.SetpointVecEnv; the shipped policy reads
+  # only the sensors): a dense reward for targets near the true adhesion peak, minus
+  # `peak_shaping` ln(target / peak)^2 per step, and the oracle's return of each episode's
+  # scenario subtracted at its end (a baseline: most of the spread between scenarios goes)
+  peak_shaping: 0.5
+  oracle_baseline: true
+  # no model selection: the evaluation reward on the 40 selection scenarios stays within
+  # noise while the policy learns the rail (the peak matters on a few of them), and picked
+  # early, anchor-like checkpoints; the final model is shipped
+  eval_freq: 0
   torch_threads: 1
   numba_threads: 1
