@@ -149,6 +149,17 @@ class SetpointCore:
         return encode(cmd, mag, 3, self.slip.max_torque_nm)
 
 
+def check_training_signals(oracle_baseline: Any, peak_shaping: Any) -> tuple[bool, float]:
+    """The privileged training signals of :class:`SetpointVecEnv`, checked: `oracle_baseline`
+    a bool, `peak_shaping` a weight >= 0."""
+    if not isinstance(oracle_baseline, (bool, np.bool_)):
+        raise ValueError(f"oracle_baseline must be true or false, got {oracle_baseline!r}")
+    if isinstance(peak_shaping, bool) or not isinstance(peak_shaping, (int, float, np.number)) \
+            or not math.isfinite(peak_shaping) or peak_shaping < 0:
+        raise ValueError(f"peak_shaping must be a number >= 0, got {peak_shaping!r}")
+    return bool(oracle_baseline), float(peak_shaping)
+
+
 class SensorRandomization:
     """Training-time domain randomization of the sensors, per train and episode: an extra
     noise std (scaled units, on the noisy channels, on top of the env's own) and a relative
@@ -208,12 +219,10 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
                          action_space=self.core.action_space)
         self.sensors = (SensorRandomization(venv.num_envs, **dict(sensor_randomization), seed=seed)
                         if sensor_randomization else None)
-        self.oracle_baseline = bool(oracle_baseline)
-        self.peak_shaping = float(peak_shaping)
-        if not (math.isfinite(self.peak_shaping) and self.peak_shaping >= 0):
-            raise ValueError(f"peak_shaping must be >= 0, got {peak_shaping!r}")
-        self._core_env = _batch_core(venv) if self.peak_shaping > 0 else None
-        if self.peak_shaping > 0 and self._core_env is None:
+        self.oracle_baseline, self.peak_shaping = check_training_signals(oracle_baseline,
+                                                                         peak_shaping)
+        self._core_env = env_setting(venv, "core", None) if self.peak_shaping > 0 else None
+        if self.peak_shaping > 0 and not hasattr(self._core_env, "batch"):
             raise ValueError("peak_shaping needs the native batched env (envs.sb3_vec)")
         if self.oracle_baseline:
             self.weights = dict(env_setting(venv, "reward_weights", None) or {})
@@ -290,17 +299,6 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
                 rewards[b] -= self.baseline(infos[b]["scenario"])
         starts = np.asarray(dones, dtype=bool)
         return self.core.observe(self._read(obs, starts), starts), rewards, dones, infos
-
-
-def _batch_core(venv: Any) -> Any:
-    """The batched env core under an SB3 VecEnv (through ``.venv``), or None."""
-    v = venv
-    while v is not None:
-        core = getattr(v, "core", None)
-        if core is not None and hasattr(core, "batch"):
-            return core
-        v = getattr(v, "venv", None)
-    return None
 
 
 class LearnedSlipPolicy:

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import os
 import pickle
 import shlex
@@ -405,16 +404,11 @@ def _save_interrupted(model: Any, vecnorm: Any, out: Path,
 
 
 def training_signals(hp: Mapping[str, Any]) -> tuple[bool, float]:
-    """The yaml's privileged training signals of the slip-setpoint controller, checked:
-    `oracle_baseline` (a bool) and `peak_shaping` (a weight >= 0)."""
-    base = hp.get("oracle_baseline", False)
-    if not isinstance(base, (bool, np.bool_)):
-        raise ValueError(f"oracle_baseline must be true or false, got {base!r}")
-    shaping = hp.get("peak_shaping", 0.0)
-    if isinstance(shaping, bool) or not isinstance(shaping, (int, float, np.number)) \
-            or not math.isfinite(shaping) or shaping < 0:
-        raise ValueError(f"peak_shaping must be a number >= 0, got {shaping!r}")
-    return bool(base), float(shaping)
+    """The yaml's privileged training signals of the slip-setpoint controller, checked
+    (`agents.learned.check_training_signals`): `oracle_baseline`, `peak_shaping`."""
+    from agents.learned import check_training_signals
+
+    return check_training_signals(hp.get("oracle_baseline", False), hp.get("peak_shaping", 0.0))
 
 
 def _new_meta(algo: str, hp: Mapping[str, Any], controller: str, scenario: Any, seed: int,
