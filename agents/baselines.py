@@ -258,7 +258,7 @@ MAX_SLIP_TARGET = 0.4
 HOLD_AVERAGE_S = 1.0
 #: below the hold speed a train that slows less than this, m/s^2, is creeping: its held
 #: torque rises at STOP_RAMP_NM_S until it stops
-CREEP_DECEL_M_S2 = 0.05
+CREEP_DECEL_M_S2 = 0.03
 STOP_RAMP_NM_S = 200.0
 #: below the hold speed an axle whose slip passes HOLD_RELEASE_SLIP has its held torque cut
 #: to HOLD_RELEASE_SHARE of itself every control step (half the lock-up rule's slip)
@@ -340,7 +340,7 @@ class SlipController(BasePolicy):
                  magnet_slope_permille: float = 5.0, *, min_slip_speed_m_s: float = 0.02,
                  slip_filter: float = 1.0, hold_speed_m_s: float = 0.5,
                  calibrate_below_nm: float = 300.0, hold_share: float = 1.0,
-                 memory_share: float = 0.9, probe_rate_nm_s: float = 100.0,
+                 memory_share: float = 0.9, probe_rate_nm_s: float = 300.0,
                  speed_gain: float = 0.1, damping_nm: float = 60.0, action_dim: int = 3,
                  max_torque_nm: float = MAX_TORQUE_NM) -> None:
         super().__init__(action_dim)

@@ -120,6 +120,28 @@ def test_the_hold_lets_go_of_an_axle_that_slides():
     assert cmd[0, 1] == 1500.0
 
 
+def test_the_held_torque_rises_only_once_the_train_no_longer_slows():
+    """Below the hold speed a train that still slows keeps its held torque (raising it
+    locked a lighter axle near standstill); one that creeps has it raised at the stop ramp."""
+    from agents.baselines import CREEP_DECEL_M_S2, STOP_RAMP_NM_S
+
+    def held_after(decel: float, steps: int = 3) -> np.ndarray:
+        pol = SlipController(hold_speed_m_s=0.5)
+        st = pol._rows(1, np.array([True]))
+        st["tq_avg"][0] = 1000.0
+        m = {"torque": np.array([[1000.0, 1000.0]]), "v": np.array([0.4]),
+             "decel": np.array([decel]), "slope": np.array([20.0]),
+             "dist_left": np.array([3.0]), "device": np.array([True]),
+             "slip": np.full((1, 4), 0.02)}
+        for _ in range(steps):
+            cmd, _ = pol.command_batch(m)
+        return cmd[0]
+
+    assert np.all(held_after(1.5 * CREEP_DECEL_M_S2) == 1000.0)
+    assert held_after(0.2 * CREEP_DECEL_M_S2) == pytest.approx(
+        np.full(2, 1000.0 + 3 * STOP_RAMP_NM_S * 0.1))
+
+
 def test_low_speed_hold_freezes_the_torque():
     seen, true_v = _episode_memory(0.0, hold_speed_m_s=1.0)
     slow = [s for s in seen if s["v"][0] < 1.0]

@@ -1,0 +1,61 @@
+"""Two policies' stops against each other on the benchmark cases both stop. Prints figures.
+
+    python bench/head_to_head.py [--episodes docs/results/episodes.csv] [--against slip] [POLICY ...]
+
+The benchmark's "stop vs oracle" pairs each policy with the oracle on the cases *that policy*
+stops, so two policies' means are over different cases where one of them loses a case. This
+reads the per-case rows a benchmark wrote (`minebrake compare --model default --out
+docs/results` or `minebrake benchmark --out DIR`: ``episodes.csv``) and prints, per suite and
+policy, the mean of stop / stop of `--against` - 1 on the feasible cases both stop, with the
+number of such cases (negative: the policy stops shorter). Default policies: every one in the
+file but `--against` and the oracle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+from collections import defaultdict
+
+import numpy as np
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("policies", nargs="*")
+    ap.add_argument("--episodes", default="docs/results/episodes.csv")
+    ap.add_argument("--against", default="slip")
+    args = ap.parse_args()
+    if not os.path.isfile(args.episodes):
+        raise SystemExit(f"no {args.episodes}: run `minebrake compare --model default --out "
+                         f"docs/results` (or `minebrake benchmark --out DIR`) first")
+    with open(args.episodes, newline="") as f:
+        rows = list(csv.DictReader(f))
+    cases: dict[tuple[str, str], dict[str, dict]] = defaultdict(dict)
+    for r in rows:
+        cases[(r["suite"], r["case"])][r["policy"]] = r
+    names = sorted({r["policy"] for r in rows})
+    if args.against not in names:
+        raise SystemExit(f"--against {args.against!r} is not in {args.episodes}: {names}")
+    policies = args.policies or [p for p in names if p not in (args.against, "oracle")]
+    for p in policies:
+        if p not in names:
+            raise SystemExit(f"policy {p!r} is not in {args.episodes}: {names}")
+    suites = sorted({s for s, _ in cases}, key=[r["suite"] for r in rows].index)
+    print(f"stop / stop of {args.against} - 1 on the feasible cases both stop ({args.episodes})")
+    for suite in (*suites, "all"):
+        cells = []
+        for p in policies:
+            ratios = [float(v[p]["stop_distance_m"]) / float(v[args.against]["stop_distance_m"])
+                      - 1.0 for (s, _), v in cases.items()
+                      if suite in ("all", s) and p in v and args.against in v
+                      and v[p]["feasible"] == "True" and v[p]["success"] == "True"
+                      and v[args.against]["success"] == "True"]
+            cells.append(f"{p} {100 * np.mean(ratios):+.2f} % ({len(ratios)})" if ratios
+                         else f"{p} -")
+        print(f"  {suite:10s} " + " | ".join(cells))
+
+
+if __name__ == "__main__":
+    main()
