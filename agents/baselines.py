@@ -257,7 +257,8 @@ MAX_SLIP_TARGET = 0.4
 #: the low-speed hold freezes a running mean of the torque over about this long, s
 HOLD_AVERAGE_S = 1.0
 #: below the hold speed a train that slows less than this, m/s^2, is creeping: its held
-#: torque rises at STOP_RAMP_NM_S until it stops
+#: torque rises at STOP_RAMP_NM_S until it stops (0.05 raised the torque of a heavy train still
+#: slowing at 0.04 and locked its lighter rear axle at 0.15 m/s; docs/benchmark.md, round 5)
 CREEP_DECEL_M_S2 = 0.03
 STOP_RAMP_NM_S = 200.0
 #: below the hold speed an axle whose slip passes HOLD_RELEASE_SLIP has its held torque cut
@@ -486,8 +487,8 @@ class SlipController(BasePolicy):
         st["cap"] = np.where(slow, np.where(np.isinf(st["cap"]), held, st["cap"]), np.inf)
         weight = min(self.dt / HOLD_AVERAGE_S, 1.0)  # of the newest step in the running mean
         st["tq_avg"] = np.where(slow, st["tq_avg"], st["tq_avg"] + weight * (torque - st["tq_avg"]))
-        # ... unless the train no longer slows: then the held torque rises (a creeping train
-        # is too slow for a lock-up; the model's brake torque fades below omega_eps)
+        # ... unless the train no longer slows: then the held torque rises (the model's brake
+        # torque fades below omega_eps, so a low hold could leave the train creeping)
         creeping = slow & (m["decel"] < CREEP_DECEL_M_S2)[:, None] & ~np.isinf(st["cap"])
         st["cap"] = np.where(creeping, np.minimum(st["cap"] + STOP_RAMP_NM_S * self.dt,
                                                   self.max_torque_nm), st["cap"])
