@@ -26,8 +26,12 @@ import numpy as np
 from gymnasium import spaces
 
 from envs.observation import SENSOR_OBS_NAMES
+from envs.physics.measure import MI
+from envs.rules import BRAKING_PATH_LIMIT_M
+from envs.scenarios import make_scenario
 
-from .baselines import CONTROL_STEP_S, ObsDecoder, SlipController, axle_slip, encode, env_setting
+from .baselines import (CONTROL_STEP_S, ObsDecoder, SlipController, axle_slip, encode,
+                        env_setting, run_oracle_kernel)
 
 #: the kind recorded in a model's meta (``controller``)
 CONTROLLER = "slip-setpoint"
@@ -238,11 +242,7 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
         bound; the optimal policy is the same, but most of the return's spread between
         scenarios (feasible or not, short or long stops) is gone, and with it most of the
         value function's error near the feasibility boundary, where the targets matter."""
-        from envs.rules import BRAKING_PATH_LIMIT_M as lim
-        from envs.scenarios import make_scenario
-
-        from .baselines import run_oracle_kernel
-
+        lim = BRAKING_PATH_LIMIT_M
         cfg = {k: v for k, v in scenario.items() if k != "name"}
         run = run_oracle_kernel(make_scenario(cfg), dt=self.core.slip.dt,
                                 max_torque_nm=self.max_torque_nm)
@@ -275,8 +275,6 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
         is faster than the slip controller's hold speed (slower, the targets do nothing).
         A dense, immediate signal for a target near the peak; the shipped policy never sees
         the peak."""
-        from envs.physics.measure import MI
-
         batch = self._core_env.batch
         pk = np.clip(batch.axle_peak_slips(), *TARGET_RANGE)
         meas = batch.meas

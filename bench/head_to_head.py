@@ -42,7 +42,7 @@ def main() -> None:
     for p in policies:
         if p not in names:
             raise SystemExit(f"policy {p!r} is not in {args.episodes}: {names}")
-    suites = sorted({s for s, _ in cases}, key=[r["suite"] for r in rows].index)
+    suites = list(dict.fromkeys(r["suite"] for r in rows))  # in the file's order
     print(f"stop / stop of {args.against} - 1 on the feasible cases both stop ({args.episodes})")
     for suite in (*suites, "all"):
         cells = []
