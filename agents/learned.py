@@ -5,9 +5,10 @@ adhesion peak and poorly elsewhere (a wet rail peaks at 5-10 times the slip of a
 The learned controller keeps the classical inner loop, :class:`agents.baselines.SlipController`
 on the measured slips, and learns the outer loop: every control step it chooses the slip
 target of each axle from a short history of what the locomotive measures (the `sensors`
-observation, the slips and body speed the inner loop estimates from it, and 1 s running
-means of each axle's slip and torque and of the deceleration), so it can read the adhesion
-from how the train answers. The magnet follows the slip controller's rule.
+observation, the slips and body speed the inner loop estimates from it, running means of
+each axle's slip and torque over 1 s and 4 s, of the deceleration and of how often each axle's
+inner loop is in a slide, and its own last targets), so it can read the adhesion from how the
+train answers the targets it set. The magnet follows the slip controller's rule.
 
 :class:`SetpointCore` is that fixed part for N trains (history, targets, inner loop). The
 training wraps the env with it (:class:`SetpointVecEnv`, an SB3 ``VecEnvWrapper``); the
@@ -41,11 +42,14 @@ CONTROLLER = "slip-setpoint"
 TARGET_RANGE = (0.02, 0.18)
 #: control steps of history the policy sees (the current one included)
 STACK = 4
-#: the running means among the features (SetpointCore.means) and their time constant, s
-N_MEANS = 5
-MEANS_S = 1.0
+#: the running means among the features (SetpointCore.means) and the time constant of
+#: each, s: each axle's slip and torque and the deceleration over 1 s, each axle's share of
+#: steps in a slide (the torque memory's onset: a set point past the peak) over 1 s, and
+#: each axle's slip and torque again over 4 s
+MEAN_TIMES_S = (1.0,) * 7 + (4.0,) * 4
+N_MEANS = len(MEAN_TIMES_S)
 #: the version of the features (recorded in a model's meta, checked on load)
-FEATURES = 2
+FEATURES = 3
 #: the env settings the controller needs: what a locomotive measures, a torque per axle
 ENV_KWARGS = {"observation": "sensors", "per_axle": True}
 
@@ -91,9 +95,10 @@ class SetpointCore:
         self.slip = SlipController(**dict(slip_kwargs or {}), action_dim=3)
         self.slip._dec = ObsDecoder(tuple(obs_names))
         self.slip.dt = float(dt)  # the env's control step: the inner loop's rates are per second
-        self.n_feat = len(obs_names) + 4 + 1 + N_MEANS
+        self.n_feat = len(obs_names) + 4 + 1 + N_MEANS + 2
         self.hist = np.zeros((self.n, self.stack, self.n_feat), dtype=np.float32)
         self.ema = np.zeros((self.n, N_MEANS))
+        self.last_action = np.zeros((self.n, 2))
 
     @property
     def observation_space(self) -> spaces.Box:
@@ -103,27 +108,36 @@ class SetpointCore:
     def action_space(self) -> spaces.Box:
         return spaces.Box(-1.0, 1.0, (2,), np.float32)
 
-    def feature(self, obs: np.ndarray, m: Mapping[str, np.ndarray],
-                ema: np.ndarray) -> np.ndarray:
+    def feature(self, obs: np.ndarray, m: Mapping[str, np.ndarray], ema: np.ndarray,
+                last_action: np.ndarray) -> np.ndarray:
         """One step's features: the observation, the estimated slip of each wheel, the
-        observer's body speed and the 1 s running means `ema` (:meth:`means`)."""
-        return np.concatenate([obs, np.clip(m["slip"], -2.0, 2.0),
-                               m["v"][:, None] / 5.0, ema], axis=-1).astype(np.float32)
+        observer's body speed, the running means `ema` (:meth:`means`) and the policy's
+        last action (the targets the train is answering)."""
+        return np.concatenate([obs, np.clip(m["slip"], -2.0, 2.0), m["v"][:, None] / 5.0,
+                               ema, last_action], axis=-1).astype(np.float32)
 
     @staticmethod
-    def step_means(m: Mapping[str, np.ndarray]) -> np.ndarray:
+    def step_means(m: Mapping[str, np.ndarray], sliding: np.ndarray) -> np.ndarray:
         """What the running means follow (n, N_MEANS): each axle's mean slip (in units of
-        0.1), each axle's torque (in units of 2000 N m) and the deceleration (m/s^2)."""
-        s = axle_slip(np.clip(m["slip"], -2.0, 2.0))
-        return np.column_stack([s / 0.1, m["torque"] / 2000.0, m["decel"]])
+        0.1), each axle's torque (in units of 2000 N m), the deceleration (m/s^2), whether
+        each axle's inner loop is in a slide, and the slips and torques again."""
+        s = axle_slip(np.clip(m["slip"], -2.0, 2.0)) / 0.1
+        tq = m["torque"] / 2000.0
+        return np.column_stack([s, tq, m["decel"], sliding, s, tq])
 
-    def means(self, m: Mapping[str, np.ndarray], prev: np.ndarray,
-              starts: np.ndarray) -> np.ndarray:
-        """The 1 s running means (MEANS_S) after this step: the noise-free trend of the
-        operating point, from which the policy can read the rail."""
-        x = self.step_means(m)
-        w = min(self.slip.dt / MEANS_S, 1.0)
+    def means(self, m: Mapping[str, np.ndarray], prev: np.ndarray, starts: np.ndarray,
+              sliding: np.ndarray) -> np.ndarray:
+        """The running means (MEAN_TIMES_S) after this step, `sliding` (n, 2) the axles in a
+        slide: the noise-free trend of the operating point, from which the policy can read
+        the rail."""
+        x = self.step_means(m, sliding)
+        w = np.minimum(self.slip.dt / np.asarray(MEAN_TIMES_S), 1.0)
         return np.where(starts[:, None], x, prev + w * (x - prev))
+
+    def sliding(self, rows: slice | np.ndarray = slice(None)) -> np.ndarray:
+        """Whether each axle's inner loop is in a slide (as of its last command), (n, 2)."""
+        st = self.slip._state.get("sliding")
+        return np.zeros((self.n, 2))[rows] if st is None else st[rows].astype(float)
 
     def observe(self, obs: np.ndarray, starts: np.ndarray) -> np.ndarray:
         """Advance the inner loop's memory and push this step's features; rows that start an
@@ -131,8 +145,9 @@ class SetpointCore:
         (n, stack * n_feat), oldest first."""
         st = np.asarray(starts, dtype=bool)
         self._meas = self.slip.update(np.asarray(obs, dtype=float), st)
-        self.ema = self.means(self._meas, self.ema, st)
-        f = self.feature(obs, self._meas, self.ema)
+        self.ema = self.means(self._meas, self.ema, st, self.sliding())
+        self.last_action[st] = 0.0
+        f = self.feature(obs, self._meas, self.ema, self.last_action)
         self.hist[:, :-1] = self.hist[:, 1:]
         self.hist[:, -1] = f
         self.hist[st] = f[st][:, None, :]
@@ -142,13 +157,15 @@ class SetpointCore:
         """Row `b`'s stacked features with `obs` pushed, leaving the history, the means and
         the inner loop unchanged (the terminal observation of an episode that ended)."""
         m = self.slip.preview(obs, b)
-        ema = self.means(m, self.ema[b:b + 1], np.zeros(1, dtype=bool))
-        f = self.feature(np.asarray(obs)[None], m, ema)
+        ema = self.means(m, self.ema[b:b + 1], np.zeros(1, dtype=bool),
+                         self.sliding(slice(b, b + 1)))
+        f = self.feature(np.asarray(obs)[None], m, ema, self.last_action[b:b + 1])
         return np.concatenate([self.hist[b, 1:], f], axis=0).reshape(-1)
 
     def act(self, action: np.ndarray) -> np.ndarray:
         """Env actions (n, 3): the slip controller driving each axle to its learned target,
         on the measurements of the last :meth:`observe`."""
+        self.last_action = np.clip(np.asarray(action, dtype=float).reshape(self.n, 2), -1.0, 1.0)
         cmd, mag = self.slip.command_batch(self._meas, targets_from_action(action))
         return encode(cmd, mag, 3, self.slip.max_torque_nm)
 

@@ -224,18 +224,54 @@ def test_a_model_keeps_the_inner_loop_it_was_trained_with(short_run, tmp_path):
         load_policy(str(model))
 
 
-def test_the_running_means_start_at_the_first_step_and_follow_at_the_control_step():
-    from agents.learned import MEANS_S
+def test_the_running_means_start_at_the_first_step_and_follow_at_their_time_constants():
+    from agents.learned import MEAN_TIMES_S, N_MEANS
 
     core = SetpointCore(1)
     m = {"slip": np.full((1, 4), 0.05), "torque": np.array([[1000.0, 800.0]]),
          "decel": np.array([0.5])}
-    first = core.means(m, np.zeros((1, 5)), np.array([True]))
-    assert np.allclose(first, [[0.5, 0.5, 0.5, 0.4, 0.5]])  # slip in 0.1, torque in 2000 N m
-    m2 = dict(m, decel=np.array([1.5]))
-    after = core.means(m2, first, np.array([False]))
-    w = core.slip.dt / MEANS_S
-    assert after[0, 4] == pytest.approx(0.5 + w * 1.0) and np.allclose(after[0, :4], first[0, :4])
+    first = core.means(m, np.zeros((1, N_MEANS)), np.array([True]), np.array([[1.0, 0.0]]))
+    # slip in 0.1, torque in 2000 N m, deceleration, slides; slip and torque over 4 s
+    assert np.allclose(first, [[0.5, 0.5, 0.5, 0.4, 0.5, 1.0, 0.0, 0.5, 0.5, 0.5, 0.4]])
+    m2 = dict(m, slip=np.full((1, 4), 0.15))
+    after = core.means(m2, first, np.array([False]), np.array([[1.0, 0.0]]))
+    w1, w4 = (core.slip.dt / t for t in (MEAN_TIMES_S[0], MEAN_TIMES_S[-1]))
+    assert after[0, 0] == pytest.approx(0.5 + w1 * 1.0)
+    assert after[0, 7] == pytest.approx(0.5 + w4 * 1.0) and w4 < w1
+    assert np.allclose(after[0, 2:7], first[0, 2:7])
+
+
+def test_the_features_carry_the_last_action_and_forget_it_at_a_new_episode():
+    from envs.observation import SENSOR_OBS_NAMES
+
+    core = SetpointCore(2)
+    obs = np.zeros((2, len(SENSOR_OBS_NAMES)))
+    obs[:, SENSOR_OBS_NAMES.index("speed")] = 0.6
+    core.observe(obs, np.ones(2, bool))
+    core.act(np.array([[0.5, -0.5], [1.0, 1.0]]))
+    f = core.observe(obs, np.array([False, True])).reshape(2, core.stack, -1)
+    assert np.allclose(f[0, -1, -2:], [0.5, -0.5]) and np.allclose(f[1, -1, -2:], 0.0)
+
+
+def test_the_slide_share_follows_the_inner_loops_slides_and_restarts_with_the_episode():
+    from agents.learned import MEAN_TIMES_S
+    from envs.observation import SENSOR_OBS_NAMES
+
+    core = SetpointCore(2)
+    obs = np.zeros((2, len(SENSOR_OBS_NAMES)))
+    obs[:, SENSOR_OBS_NAMES.index("speed")] = 0.6
+    core.observe(obs, np.ones(2, bool))
+    assert np.all(core.ema[:, 5:7] == 0.0)
+    core.slip._state["sliding"][:] = [[True, False], [True, True]]  # as a command leaves it
+    core.observe(obs, np.zeros(2, bool))
+    w = core.slip.dt / MEAN_TIMES_S[5]
+    assert np.allclose(core.ema[:, 5:7], [[w, 0.0], [w, w]])
+    core.slip._state["sliding"][:] = True
+    f = core.observe(obs, np.array([False, True])).reshape(2, core.stack, -1)
+    n_obs = len(SENSOR_OBS_NAMES)
+    slide = f[:, -1, n_obs + 5 + 5:n_obs + 5 + 7]  # after the observation, slips and speed
+    assert slide[0, 0] > w and slide[0, 1] > 0.0
+    assert np.all(slide[1] == 0.0)  # a new episode: its inner loop starts out of a slide
 
 
 # ---------------------------------------------------------------------------
