@@ -135,9 +135,9 @@ class SetpointCore:
         return np.where(starts[:, None], x, prev + w * (x - prev))
 
     def sliding(self, rows: slice | np.ndarray = slice(None)) -> np.ndarray:
-        """Whether each axle's inner loop is in a slide (as of its last command), (n, 2)."""
-        st = self.slip._state.get("sliding")
-        return np.zeros((self.n, 2))[rows] if st is None else st[rows].astype(float)
+        """Whether each axle's inner loop is in a slide (as of its last command, or out of
+        one at an episode's start), (n, 2); called after the inner loop's update."""
+        return self.slip._state["sliding"][rows].astype(float)
 
     def observe(self, obs: np.ndarray, starts: np.ndarray) -> np.ndarray:
         """Advance the inner loop's memory and push this step's features; rows that start an
