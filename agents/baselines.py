@@ -401,6 +401,11 @@ class SlipController(BasePolicy):
     def reset(self) -> None:
         self._state: dict[str, np.ndarray] = {}
 
+    def sliding(self, rows: slice | np.ndarray = slice(None)) -> np.ndarray:
+        """Whether each axle of the trains `rows` is in a slide, as of the last command
+        (out of one at an episode's start after :meth:`update`), (B, 2) bool."""
+        return self._state["sliding"][rows]
+
     def _rows(self, b: int, starts: np.ndarray) -> dict[str, np.ndarray]:
         """The per-train memory, (re)made for `b` trains; rows in `starts` begin afresh."""
         st = self._state

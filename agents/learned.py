@@ -6,8 +6,8 @@ The learned controller keeps the classical inner loop, :class:`agents.baselines.
 on the measured slips, and learns the outer loop: every control step it chooses the slip
 target of each axle from a short history of what the locomotive measures (the `sensors`
 observation, the slips and body speed the inner loop estimates from it, running means of
-each axle's slip and torque over 1 s and 4 s, of the deceleration and of how often each axle's
-inner loop is in a slide, and its own last targets), so it can read the adhesion from how the
+each axle's slip, torque and share of steps in a slide over 1 s and 4 s, of the deceleration,
+and its own last targets), so it can read the adhesion from how the
 train answers the targets it set. The magnet follows the slip controller's rule.
 
 :class:`SetpointCore` is that fixed part for N trains (history, targets, inner loop). The
@@ -31,7 +31,7 @@ from envs.physics.measure import MI
 from envs.rules import BRAKING_PATH_LIMIT_M
 from envs.scenarios import make_scenario
 
-from .baselines import (CONTROL_STEP_S, ObsDecoder, SlipController, axle_slip, encode,
+from .baselines import (CONTROL_STEP_S, SlipController, axle_slip, encode,
                         env_setting, run_oracle_kernel)
 
 #: the kind recorded in a model's meta (``controller``)
@@ -45,11 +45,11 @@ STACK = 4
 #: the running means among the features (SetpointCore.means) and the time constant of
 #: each, s: each axle's slip and torque and the deceleration over 1 s, each axle's share of
 #: steps in a slide (the torque memory's onset: a set point past the peak) over 1 s, and
-#: each axle's slip and torque again over 4 s
-MEAN_TIMES_S = (1.0,) * 7 + (4.0,) * 4
+#: each axle's slip, torque and share of steps in a slide again over 4 s
+MEAN_TIMES_S = (1.0,) * 7 + (4.0,) * 6
 N_MEANS = len(MEAN_TIMES_S)
 #: the version of the features (recorded in a model's meta, checked on load)
-FEATURES = 3
+FEATURES = 4
 #: the env settings the controller needs: what a locomotive measures, a torque per axle
 ENV_KWARGS = {"observation": "sensors", "per_axle": True}
 
@@ -93,7 +93,6 @@ class SetpointCore:
                              f"{list(SENSOR_OBS_NAMES)}, got {list(obs_names)}")
         self.n, self.stack = int(n), int(stack)
         self.slip = SlipController(**dict(slip_kwargs or {}), action_dim=3)
-        self.slip._dec = ObsDecoder(tuple(obs_names))
         self.slip.dt = float(dt)  # the env's control step: the inner loop's rates are per second
         self.n_feat = len(obs_names) + 4 + 1 + N_MEANS + 2
         self.hist = np.zeros((self.n, self.stack, self.n_feat), dtype=np.float32)
@@ -120,10 +119,10 @@ class SetpointCore:
     def step_means(m: Mapping[str, np.ndarray], sliding: np.ndarray) -> np.ndarray:
         """What the running means follow (n, N_MEANS): each axle's mean slip (in units of
         0.1), each axle's torque (in units of 2000 N m), the deceleration (m/s^2), whether
-        each axle's inner loop is in a slide, and the slips and torques again."""
+        each axle's inner loop is in a slide, and the slips, torques and slides again."""
         s = axle_slip(np.clip(m["slip"], -2.0, 2.0)) / 0.1
         tq = m["torque"] / 2000.0
-        return np.column_stack([s, tq, m["decel"], sliding, s, tq])
+        return np.column_stack([s, tq, m["decel"], sliding, s, tq, sliding])
 
     def means(self, m: Mapping[str, np.ndarray], prev: np.ndarray, starts: np.ndarray,
               sliding: np.ndarray) -> np.ndarray:
@@ -137,7 +136,7 @@ class SetpointCore:
     def sliding(self, rows: slice | np.ndarray = slice(None)) -> np.ndarray:
         """Whether each axle's inner loop is in a slide (as of its last command, or out of
         one at an episode's start), (n, 2); called after the inner loop's update."""
-        return self.slip._state["sliding"][rows].astype(float)
+        return self.slip.sliding(rows).astype(float)
 
     def observe(self, obs: np.ndarray, starts: np.ndarray) -> np.ndarray:
         """Advance the inner loop's memory and push this step's features; rows that start an

@@ -231,14 +231,16 @@ def test_the_running_means_start_at_the_first_step_and_follow_at_their_time_cons
     m = {"slip": np.full((1, 4), 0.05), "torque": np.array([[1000.0, 800.0]]),
          "decel": np.array([0.5])}
     first = core.means(m, np.zeros((1, N_MEANS)), np.array([True]), np.array([[1.0, 0.0]]))
-    # slip in 0.1, torque in 2000 N m, deceleration, slides; slip and torque over 4 s
-    assert np.allclose(first, [[0.5, 0.5, 0.5, 0.4, 0.5, 1.0, 0.0, 0.5, 0.5, 0.5, 0.4]])
+    # slip in 0.1, torque in 2000 N m, deceleration, slides; slip, torque, slides over 4 s
+    assert np.allclose(first, [[0.5, 0.5, 0.5, 0.4, 0.5, 1.0, 0.0, 0.5, 0.5, 0.5, 0.4,
+                                1.0, 0.0]])
     m2 = dict(m, slip=np.full((1, 4), 0.15))
     after = core.means(m2, first, np.array([False]), np.array([[1.0, 0.0]]))
     w1, w4 = (core.slip.dt / t for t in (MEAN_TIMES_S[0], MEAN_TIMES_S[-1]))
     assert after[0, 0] == pytest.approx(0.5 + w1 * 1.0)
     assert after[0, 7] == pytest.approx(0.5 + w4 * 1.0) and w4 < w1
     assert np.allclose(after[0, 2:7], first[0, 2:7])
+    assert np.allclose(after[0, 11:], first[0, 11:])
 
 
 def test_the_features_carry_the_last_action_and_forget_it_at_a_new_episode():
@@ -266,6 +268,8 @@ def test_the_slide_share_follows_the_inner_loops_slides_and_restarts_with_the_ep
     core.observe(obs, np.zeros(2, bool))
     w = core.slip.dt / MEAN_TIMES_S[5]
     assert np.allclose(core.ema[:, 5:7], [[w, 0.0], [w, w]])
+    w4 = core.slip.dt / MEAN_TIMES_S[11]
+    assert np.allclose(core.ema[:, 11:13], [[w4, 0.0], [w4, w4]]) and w4 < w
     core.slip._state["sliding"][:] = True
     f = core.observe(obs, np.array([False, True])).reshape(2, core.stack, -1)
     n_obs = len(SENSOR_OBS_NAMES)
