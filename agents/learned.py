@@ -133,18 +133,13 @@ class SetpointCore:
         w = np.minimum(self.slip.dt / np.asarray(MEAN_TIMES_S), 1.0)
         return np.where(starts[:, None], x, prev + w * (x - prev))
 
-    def sliding(self, rows: slice | np.ndarray = slice(None)) -> np.ndarray:
-        """Whether each axle's inner loop is in a slide (as of its last command, or out of
-        one at an episode's start), (n, 2); called after the inner loop's update."""
-        return self.slip.sliding(rows).astype(float)
-
     def observe(self, obs: np.ndarray, starts: np.ndarray) -> np.ndarray:
         """Advance the inner loop's memory and push this step's features; rows that start an
         episode fill their history with them. Returns the stacked features
         (n, stack * n_feat), oldest first."""
         st = np.asarray(starts, dtype=bool)
         self._meas = self.slip.update(np.asarray(obs, dtype=float), st)
-        self.ema = self.means(self._meas, self.ema, st, self.sliding())
+        self.ema = self.means(self._meas, self.ema, st, self.slip.sliding())
         self.last_action[st] = 0.0
         f = self.feature(obs, self._meas, self.ema, self.last_action)
         self.hist[:, :-1] = self.hist[:, 1:]
@@ -157,7 +152,7 @@ class SetpointCore:
         the inner loop unchanged (the terminal observation of an episode that ended)."""
         m = self.slip.preview(obs, b)
         ema = self.means(m, self.ema[b:b + 1], np.zeros(1, dtype=bool),
-                         self.sliding(slice(b, b + 1)))
+                         self.slip.sliding(slice(b, b + 1)))
         f = self.feature(np.asarray(obs)[None], m, ema, self.last_action[b:b + 1])
         return np.concatenate([self.hist[b, 1:], f], axis=0).reshape(-1)
 
