@@ -21,6 +21,7 @@ signals (docs/benchmark.md): a dense reward for targets near the true adhesion p
 from __future__ import annotations
 
 import math
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, Mapping
 
 import numpy as np
@@ -58,6 +59,12 @@ ENV_KWARGS = {"observation": "sensors", "per_axle": True}
 #: the set point, which the policy sets, and the torque cap, which the env sets
 INNER_LOOP_SETTINGS = tuple(k for k in SlipController().settings()
                             if k not in ("slip_target", "max_torque_nm"))
+
+
+#: inner-loop settings newer than some saved models, with the value those models were trained
+#: with (what their meta's `inner_loop` leaves out): the slide's slip-velocity floor came in
+#: round 8; before it a slide needed only twice the set point
+INNER_LOOP_BEFORE = {"slide_min_speed_m_s": 0.0}
 
 
 def inner_loop_settings(slip: SlipController | None = None) -> dict[str, float]:
@@ -245,6 +252,10 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
             self.max_torque_nm = float(env_setting(venv, "max_torque_nm", 2000.0))
             if not self.weights:
                 raise ValueError("oracle_baseline needs the env's reward_weights")
+            # each episode's baseline is computed while it runs, on a second thread (the
+            # kernel releases the GIL): the value is the same, only the training is faster
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="oracle-baseline")
+            self._pending: list[tuple[dict[str, Any], Future] | None] = [None] * self.num_envs
 
     def baseline(self, scenario: Mapping[str, Any]) -> float:
         """The return of the oracle's run of `scenario` under the env's reward weights: an
@@ -264,6 +275,27 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
             return -w["overshoot"] * max(run.distance_m - lim, 0.0)
         return -w["failure"] - w["overshoot"] * self.margin_m
 
+    def _episode_baseline(self, b: int, scenario: Mapping[str, Any]) -> float:
+        """The baseline of train `b`'s episode that ended on `scenario`: the one computed
+        while it ran (:meth:`_start_baselines`), or now if none was (or for another one)."""
+        pending, self._pending[b] = self._pending[b], None
+        if pending is not None and pending[0] == scenario:
+            return float(pending[1].result())
+        return self.baseline(scenario)
+
+    def _start_baselines(self, infos: Any, dones: np.ndarray) -> None:
+        """Start the baseline of every running episode that has none yet (an episode's
+        scenario is in its step infos from its first step on)."""
+        for b in range(self.num_envs):
+            if self._pending[b] is None and not dones[b]:
+                scenario = infos[b]["scenario"]
+                self._pending[b] = (scenario, self._pool.submit(self.baseline, scenario))
+
+    def close(self) -> None:
+        if self.oracle_baseline:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+        super().close()
+
     def _read(self, obs: np.ndarray, starts: np.ndarray) -> np.ndarray:
         """The observations as the (randomized) sensors read them; new draws at starts."""
         if self.sensors is None:
@@ -272,6 +304,8 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
         return self.sensors.apply(obs)
 
     def reset(self) -> np.ndarray:
+        if self.oracle_baseline:  # every episode begins afresh
+            self._pending = [None] * self.num_envs
         starts = np.ones(self.num_envs, dtype=bool)
         return self.core.observe(self._read(self.venv.reset(), starts), starts)
 
@@ -305,7 +339,9 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
                     term = self.sensors.apply(term[None], np.array([b]))[0]
                 infos[b]["terminal_observation"] = self.core.peek(int(b), term)
             if self.oracle_baseline:
-                rewards[b] -= self.baseline(infos[b]["scenario"])
+                rewards[b] -= self._episode_baseline(int(b), infos[b]["scenario"])
+        if self.oracle_baseline:
+            self._start_baselines(infos, dones)
         starts = np.asarray(dones, dtype=bool)
         return self.core.observe(self._read(obs, starts), starts), rewards, dones, infos
 
@@ -329,6 +365,8 @@ class LearnedSlipPolicy:
         if unknown:
             raise ValueError(f"{self.name}: unknown inner-loop settings {sorted(unknown)} "
                              f"in its meta")
+        if self.inner_loop:  # a setting its meta predates: the value it was trained with
+            self.inner_loop = {**INNER_LOOP_BEFORE, **self.inner_loop}
         for key in ("target_range", "stack", "features"):
             have = controller_meta()[key]
             saved = (self.meta or {}).get(key, 1 if key == "features" else None)

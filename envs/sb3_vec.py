@@ -48,7 +48,7 @@ class MineTrainBrakingSB3VecEnv(VecEnv):
             raise ValueError("per-env reset options differ; this VecEnv takes one options dict")
         obs, infos = self.venv.reset(seed=seeds if any(s is not None for s in seeds) else None,
                                      options=opts[0] or None)
-        self.reset_infos = [self.venv.row_info(infos, b) for b in range(self.num_envs)]
+        self.reset_infos = [self.venv.core.row_info(b) for b in range(self.num_envs)]
         self._reset_seeds()
         self._reset_options()
         return obs
@@ -60,7 +60,9 @@ class MineTrainBrakingSB3VecEnv(VecEnv):
         v = self.venv
         obs, rewards, terminated, truncated, infos = v.step(self._actions)
         dones = terminated | truncated
-        list_infos = [v.row_info(infos, b) for b in range(self.num_envs)]
+        # each row's info as the single env gives it (`EnvCore.row_info`, built from the
+        # row itself: faster than splitting the batched dict)
+        list_infos = [v.core.row_info(b) for b in range(self.num_envs)]
         for b in range(self.num_envs):
             list_infos[b]["TimeLimit.truncated"] = bool(truncated[b] and not terminated[b])
         rows = np.flatnonzero(dones)
@@ -73,7 +75,7 @@ class MineTrainBrakingSB3VecEnv(VecEnv):
             obs = obs.copy()
             obs[rows] = new_obs[rows]
             for b in rows:
-                self.reset_infos[b] = v.row_info(new_infos, b)
+                self.reset_infos[b] = v.core.row_info(b)
         return obs, rewards.astype(np.float32), dones, list_infos
 
     def close(self) -> None:

@@ -219,6 +219,13 @@ def test_a_model_keeps_the_inner_loop_it_was_trained_with(short_run, tmp_path):
     obs, _ = env.reset(seed=0)
     pol.predict(obs, episode_start=np.array([True]))
     assert pol._core.slip.hold_speed == 0.3  # the meta's, not today's default
+    assert pol._core.slip.slide_min_speed == meta["inner_loop"]["slide_min_speed_m_s"] > 0
+    # a meta saved before a setting existed: the value that model was trained with
+    older = {k: v for k, v in meta["inner_loop"].items() if k != "slide_min_speed_m_s"}
+    saved.write_text(json.dumps({**meta, "inner_loop": older}))
+    pol = load_policy(str(model))
+    pol.predict(obs, episode_start=np.array([True]))
+    assert pol._core.slip.slide_min_speed == 0.0
     saved.write_text(json.dumps({**meta, "inner_loop": {"hold_speed": 0.3}}))
     with pytest.raises(ValueError, match="hold_speed"):
         load_policy(str(model))
@@ -364,6 +371,53 @@ def test_the_oracle_baseline_is_subtracted_once_per_episode():
     heavy = {"rail": "dirty", "speed_m_s": 4.5, "slope_permille": 50.0, "mass_t": 250.0,
              "device_available": False}
     assert w.baseline(heavy) == pytest.approx(-W["failure"] - W["overshoot"] * 10.0)
+
+
+def test_the_baseline_computed_while_an_episode_runs_is_its_own():
+    """The baselines run on a second thread during the episodes: each episode's last reward
+    carries exactly the synchronous baseline of the scenario it ran, over many episodes of
+    randomized trains ending at different steps."""
+    rand = {"randomize": {"mass_t": (0.0, 120.0), "speed_m_s": (1.0, 2.5),
+                          "rail": ["dry", "wet", "dirty"]}}
+
+    def make(baseline):
+        from agents.learned import SetpointVecEnv
+        from stable_baselines3.common.vec_env import VecMonitor
+
+        venv = VecMonitor(MineTrainBrakingSB3VecEnv(num_envs=3, scenario=None, **ENV_KWARGS,
+                                                    **rand))
+        venv.seed(3)
+        w = SetpointVecEnv(venv, oracle_baseline=baseline)
+        w.reset()
+        return w
+
+    import threading
+
+    on, off = make(True), make(False)
+    threads = []
+    own = on.baseline
+
+    def counted(scenario):
+        threads.append(threading.current_thread().name)
+        return own(scenario)
+
+    on.baseline = counted
+    ended = 0
+    rng = np.random.default_rng(0)
+    for _ in range(400):
+        a = rng.uniform(-1, 1, (3, 2)).astype(np.float32)
+        _, r1, d1, i1 = on.step(a)
+        _, r0, d0, _ = off.step(a)
+        assert np.array_equal(d1, d0)
+        for b in range(3):
+            want = own(i1[b]["scenario"]) if d1[b] else 0.0
+            assert r0[b] - r1[b] == pytest.approx(want, rel=1e-5, abs=1e-4)
+        ended += int(d1.sum())
+    assert ended >= 6
+    # the baselines came from the second thread, not from the step that ended the episode
+    assert threads.count(threading.main_thread().name) == 0 and len(threads) >= ended
+    on.close()
+    assert on._pool._shutdown
 
 
 def test_the_training_signals_refuse_bad_settings():

@@ -142,6 +142,7 @@ def test_sb3_adapter_equals_dummy_vec_env():
         assert np.array_equal(o1, o2) and np.array_equal(r1, r2) and np.array_equal(d1, d2)
         assert r1.dtype == r2.dtype
         for x, y in zip(inf1, inf2):
+            assert set(x) == set(y)  # the single env's keys, no more, no fewer
             assert x["TimeLimit.truncated"] == y["TimeLimit.truncated"]
             assert ("terminal_observation" in x) == ("terminal_observation" in y)
             if "terminal_observation" in y:
@@ -151,6 +152,7 @@ def test_sb3_adapter_equals_dummy_vec_env():
             for k in INFO_KEYS + ("stop_distance_m", "feasible_estimate", "scenario",
                                   "reward_components"):
                 assert x[k] == y[k], k
+        assert ours.reset_infos == ref.reset_infos  # the new episodes' reset infos
     assert n_term >= 1 and n_trunc >= 1
     assert ours.get_attr("render_mode") == [None] * n
     assert ours.env_is_wrapped(gym.Wrapper) == [False] * n

@@ -23,6 +23,7 @@ from .params import P_I_g, P_I_w1, P_I_w2, P_M_max, P_r, P_w_x, TrainParams, pac
 
 _SLIP, _PEAK = MI["slip_11"], MI["peak_slip_11"]
 _WSPEED, _WV = MI["wheel_speed_11"], MI["wheel_v_11"]
+_X = MI["x"]
 
 
 @nb.njit(cache=True)
@@ -113,29 +114,46 @@ def oracle_run(params: TrainParams, speed_m_s: float, device: bool, *, dt_s: flo
                t_end_s: float, x_max_m: float, check_s: float, slip_cap: float, margin: float,
                max_torque_nm: float) -> OracleRun:
     """The oracle, one torque per axle, magnet down if the device is fitted, re-commanded
-    every `dt_s` (the env's control step); slip checked every `check_s`. Ends at the stop, at `t_end_s`, or past `x_max_m` at a control step."""
+    every `dt_s` (the env's control step); slip checked every `check_s`. Ends at the stop,
+    at `t_end_s`, or past `x_max_m` at a control step (the loop: :func:`_oracle_loop`)."""
     p = pack(params)
     h = float(params.numerics.dt_s)
     n = max(1, int(round(check_s / h)))
     n_sub = max(1, int(round(dt_s / (n * h))))
     s = M.initial_state(p, speed_m_s)
     mag = np.full(4, 1.0 if device else 0.0)
+    stopped, x, max_slip, t, locked = _oracle_loop(s, p, mag, h, n, n_sub, float(t_end_s),
+                                                   float(x_max_m), float(slip_cap),
+                                                   float(margin), float(max_torque_nm))
+    return OracleRun(bool(stopped), float(x), float(max_slip), float(t), bool(locked))
+
+
+@nb.njit(cache=True, nogil=True)  # nogil: the training runs it beside the env's own steps
+def _oracle_loop(s: np.ndarray, p: np.ndarray, mag: np.ndarray, h: float, n: int, n_sub: int,
+                 t_end_s: float, x_max_m: float, slip_cap: float, margin: float,
+                 max_torque_nm: float) -> tuple[bool, float, float, float, bool]:
+    """The oracle's run from state `s` (advanced in place): the torque of
+    :func:`oracle_torque` (capped at `max_torque_nm`) every `n_sub` checks of `n` steps `h`
+    -> (stopped, distance m, largest slip at the checks, time s, locked at a check)."""
     work, peak = np.zeros(1), np.zeros(4)
     m = np.empty(NM)
+    tq = np.zeros(2)
     t, max_slip, locked = 0.0, 0.0, False
     while t < t_end_s - 1e-9:
-        tq = oracle_command(s, p, slip_cap, margin, max_torque_nm)
+        oracle_torque(s, p, slip_cap, margin, tq)
+        for i in range(2):
+            tq[i] = min(tq[i], max_torque_nm)
         for _ in range(n_sub):
             taken = advance(s, tq, mag, p, h, n, work, peak)
             t += taken
             measure(s, tq, mag, p, m)
-            max_slip = max(max_slip, float(m[_SLIP:_SLIP + 4].max()))
+            max_slip = max(max_slip, m[_SLIP:_SLIP + 4].max())
             locked = locked or any_locked(m)
             if taken < n * h - 1e-12:
-                return OracleRun(True, float(m[MI["x"]]), max_slip, t, locked)
-        if m[MI["x"]] > x_max_m:
+                return True, m[_X], max_slip, t, locked
+        if m[_X] > x_max_m:
             break
-    return OracleRun(False, float(m[MI["x"]]), max_slip, t, locked)
+    return False, m[_X], max_slip, t, locked
 
 
 @nb.njit(cache=True)
