@@ -321,9 +321,7 @@ class SlipController(BasePolicy):
       torque it began at, times `memory_share`, caps that axle's torque from then on; the
       cap creeps up at `probe_rate_nm_s` to find a better rail. Past a falling-friction
       peak (a dirty rail) the set point is unstable, and without the memory the axle cycles
-      between slide and release. A slide also needs a slip velocity above
-      `slide_min_speed_m_s`: at low speed the wheel-speed sensors' noise alone passes twice a
-      small set point, and false slides would cut the torque of a train still on its way.
+      between slide and release.
     * **Low-speed hold.** Below `hold_speed_m_s` each axle's torque is frozen at
       `hold_share` of its mean over the last second: the last metre needs little braking,
       and there the speed noise swamps the slip, so pushing toward the peak only risks a
@@ -344,8 +342,7 @@ class SlipController(BasePolicy):
                  slip_filter: float = 1.0, hold_speed_m_s: float = 0.5,
                  calibrate_below_nm: float = 300.0, hold_share: float = 1.0,
                  memory_share: float = 0.9, probe_rate_nm_s: float = 300.0,
-                 speed_gain: float = 0.1, damping_nm: float = 60.0,
-                 slide_min_speed_m_s: float = 0.08, action_dim: int = 3,
+                 speed_gain: float = 0.1, damping_nm: float = 60.0, action_dim: int = 3,
                  max_torque_nm: float = MAX_TORQUE_NM) -> None:
         super().__init__(action_dim)
         #: the law's settings as given (constructor argument -> value; :meth:`settings`)
@@ -356,8 +353,7 @@ class SlipController(BasePolicy):
             "hold_speed_m_s": hold_speed_m_s, "calibrate_below_nm": calibrate_below_nm,
             "hold_share": hold_share, "memory_share": memory_share,
             "probe_rate_nm_s": probe_rate_nm_s, "speed_gain": speed_gain,
-            "damping_nm": damping_nm, "slide_min_speed_m_s": slide_min_speed_m_s,
-            "max_torque_nm": max_torque_nm}
+            "damping_nm": damping_nm, "max_torque_nm": max_torque_nm}
         for name, v in (("slip_target", slip_target), ("gain_nm", gain_nm),
                         ("min_slip_speed_m_s", min_slip_speed_m_s)):
             if not (math.isfinite(v) and v > 0):
@@ -368,8 +364,7 @@ class SlipController(BasePolicy):
             raise ValueError(f"slip_filter must be in (0, 1], got {slip_filter!r}")
         for name, v in (("hold_speed_m_s", hold_speed_m_s),
                         ("calibrate_below_nm", calibrate_below_nm),
-                        ("probe_rate_nm_s", probe_rate_nm_s), ("damping_nm", damping_nm),
-                        ("slide_min_speed_m_s", slide_min_speed_m_s)):
+                        ("probe_rate_nm_s", probe_rate_nm_s), ("damping_nm", damping_nm)):
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be >= 0, got {v!r}")
         for name, v in (("hold_share", hold_share), ("memory_share", memory_share),
@@ -383,7 +378,6 @@ class SlipController(BasePolicy):
         self.hold_share = float(hold_share)
         self.memory_share, self.probe_rate = float(memory_share), float(probe_rate_nm_s)
         self.speed_gain, self.damping_nm = float(speed_gain), float(damping_nm)
-        self.slide_min_speed = float(slide_min_speed_m_s)
         self.magnet_slope = float(magnet_slope_permille)
         self.max_torque_nm = float(max_torque_nm)
         self.dt = CONTROL_STEP_S
@@ -483,11 +477,8 @@ class SlipController(BasePolicy):
         # torque memory: a slide (slip past SLIDE_RATIO set points) remembers memory_share of
         # the torque it began at; the torque then stays under that memory, which creeps up
         # at probe_rate to find a better rail again (past a falling-friction peak the set
-        # point is unstable: without it the axle cycles between slide and release). A slide
-        # needs a slip velocity of slide_min_speed too: a slow train's sensor noise alone
-        # passes twice a small set point
-        onset = (s_axle > np.maximum(SLIDE_RATIO * tgt_eff, self.slide_min_speed / V)) \
-            & ~st["sliding"]
+        # point is unstable: without it the axle cycles between slide and release)
+        onset = (s_axle > SLIDE_RATIO * tgt_eff) & ~st["sliding"]
         st["sliding"] = np.where(st["sliding"], s_axle > tgt_eff, onset)
         if self.memory_share < 1.0:
             st["memory"] = np.where(onset, self.memory_share * torque,

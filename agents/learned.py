@@ -61,12 +61,6 @@ INNER_LOOP_SETTINGS = tuple(k for k in SlipController().settings()
                             if k not in ("slip_target", "max_torque_nm"))
 
 
-#: inner-loop settings newer than some saved models, with the value those models were trained
-#: with (what their meta's `inner_loop` leaves out): the slide's slip-velocity floor came in
-#: round 8; before it a slide needed only twice the set point
-INNER_LOOP_BEFORE = {"slide_min_speed_m_s": 0.0}
-
-
 def inner_loop_settings(slip: SlipController | None = None) -> dict[str, float]:
     """The settings of the slip controller under the learned targets (default: its defaults)."""
     settings = (slip or SlipController()).settings()
@@ -365,8 +359,6 @@ class LearnedSlipPolicy:
         if unknown:
             raise ValueError(f"{self.name}: unknown inner-loop settings {sorted(unknown)} "
                              f"in its meta")
-        if self.inner_loop:  # a setting its meta predates: the value it was trained with
-            self.inner_loop = {**INNER_LOOP_BEFORE, **self.inner_loop}
         for key in ("target_range", "stack", "features"):
             have = controller_meta()[key]
             saved = (self.meta or {}).get(key, 1 if key == "features" else None)

@@ -219,13 +219,6 @@ def test_a_model_keeps_the_inner_loop_it_was_trained_with(short_run, tmp_path):
     obs, _ = env.reset(seed=0)
     pol.predict(obs, episode_start=np.array([True]))
     assert pol._core.slip.hold_speed == 0.3  # the meta's, not today's default
-    assert pol._core.slip.slide_min_speed == meta["inner_loop"]["slide_min_speed_m_s"] > 0
-    # a meta saved before a setting existed: the value that model was trained with
-    older = {k: v for k, v in meta["inner_loop"].items() if k != "slide_min_speed_m_s"}
-    saved.write_text(json.dumps({**meta, "inner_loop": older}))
-    pol = load_policy(str(model))
-    pol.predict(obs, episode_start=np.array([True]))
-    assert pol._core.slip.slide_min_speed == 0.0
     saved.write_text(json.dumps({**meta, "inner_loop": {"hold_speed": 0.3}}))
     with pytest.raises(ValueError, match="hold_speed"):
         load_policy(str(model))

@@ -198,25 +198,6 @@ def test_torque_memory_caps_the_torque_after_a_slide():
     assert cmd_free[0, 0] > cmd[0, 0]
 
 
-def test_a_slide_needs_a_slip_velocity_above_the_sensor_noise():
-    """Twice the set point is a slide at speed; at 0.8 m/s the same relative slip is a slip
-    velocity of 0.05 m/s, the wheel-speed sensors' noise: no slide, no torque memory."""
-    def onset(v, floor):
-        pol = SlipController(slip_target=0.03, slide_min_speed_m_s=floor, hold_speed_m_s=0.0)
-        st = pol._rows(1, np.array([True]))
-        pol.command_batch({"slip": np.full((1, 4), 0.065), "torque": np.array([[1000.0, 1000.0]]),
-                           "v": np.array([v]), "decel": np.array([0.5]),
-                           "slope": np.array([20.0]), "dist_left": np.array([30.0]),
-                           "device": np.array([True])})
-        return bool(st["sliding"][0, 0]), float(st["memory"][0, 0])
-
-    assert onset(3.0, 0.08) == (True, pytest.approx(900.0))  # 0.2 m/s of slip velocity
-    assert onset(0.8, 0.08) == (False, np.inf)
-    assert onset(0.8, 0.0)[0]  # without the floor the noise would start a slide
-    with pytest.raises(ValueError, match="slide_min_speed_m_s"):
-        SlipController(slide_min_speed_m_s=-0.1)
-
-
 def test_the_rates_are_per_second_of_the_envs_control_step():
     from agents.baselines import env_setting
     from agents.learned import SetpointVecEnv
