@@ -412,3 +412,27 @@ def test_the_main_job_runs_twice_in_a_row(tmp_path):
     assert not best.exists() or best.read_bytes() != b"stale"
     res = json.loads((out / "results.json").read_text())["results"]
     assert res["all"]["learned (this run)"]["cases"] == 5  # one case per suite
+
+
+def test_a_ctrl_c_in_the_import_machinery_comes_again_after_it():
+    """A SIGINT handled inside importlib's frames (where a module lock's weakref callback
+    would swallow the KeyboardInterrupt) does not raise there; it is sent again and raises
+    in the next frame of the command's own code. Elsewhere it raises at once."""
+    import types
+
+    from train.cli import on_sigint
+
+    with pytest.raises(KeyboardInterrupt):
+        on_sigint(signal.SIGINT, sys._getframe())
+    importing = types.SimpleNamespace(
+        f_code=types.SimpleNamespace(co_filename="<frozen importlib._bootstrap>"))
+    old = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        on_sigint(signal.SIGINT, importing)  # returns: the import goes on
+        t0 = time.monotonic()
+        with pytest.raises(KeyboardInterrupt):
+            while time.monotonic() - t0 < 5.0:
+                time.sleep(0.01)
+        assert time.monotonic() - t0 < 1.0
+    finally:
+        signal.signal(signal.SIGINT, old)

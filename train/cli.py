@@ -8,7 +8,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
+import threading
+from typing import Any
 
 #: packages of the optional `rl` extra; a command that needs one says how to install it
 RL_MODULES = ("torch", "stable_baselines3", "tensorboard", "tqdm", "rich")
@@ -54,9 +58,29 @@ def _os_message(exc: OSError) -> str:
     return f"{exc.strerror}: {path}" if exc.strerror and path else str(exc)
 
 
+#: how long a Ctrl-C that lands in the import machinery waits to be sent again, s
+SIGINT_RETRY_S = 0.05
+
+
+def on_sigint(signum: int, frame: Any) -> None:
+    """Ctrl-C: KeyboardInterrupt, as Python's default handler raises it, except inside the
+    import machinery. There it can land in a callback whose exceptions CPython ignores (a
+    module lock's weakref callback): it would print a traceback and the command would run
+    on. There the signal is sent again SIGINT_RETRY_S later, when the import has moved on."""
+    if frame is not None and frame.f_code.co_filename.startswith("<frozen importlib"):
+        retry = threading.Timer(SIGINT_RETRY_S, os.kill, (os.getpid(), signal.SIGINT))
+        retry.daemon = True
+        retry.start()
+        return
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command; bad input exits 2 with one line, Ctrl-C exits 130 with one line."""
     prog = _prog(argv)
+    if threading.current_thread() is threading.main_thread() \
+            and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, on_sigint)
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
