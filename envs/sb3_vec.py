@@ -36,6 +36,7 @@ class MineTrainBrakingSB3VecEnv(VecEnv):
                                               max_episode_steps=max_episode_steps,
                                               autoreset_mode=AutoresetMode.DISABLED,
                                               render_mode=render_mode, **env_kwargs)
+        self.venv.batched_infos = False  # each row's info comes from core.row_info
         self.render_mode = render_mode
         super().__init__(num_envs, self.venv.single_observation_space,
                          self.venv.single_action_space)
@@ -46,8 +47,8 @@ class MineTrainBrakingSB3VecEnv(VecEnv):
         opts = self._options
         if any(opts) and any(o != opts[0] for o in opts):
             raise ValueError("per-env reset options differ; this VecEnv takes one options dict")
-        obs, infos = self.venv.reset(seed=seeds if any(s is not None for s in seeds) else None,
-                                     options=opts[0] or None)
+        obs, _ = self.venv.reset(seed=seeds if any(s is not None for s in seeds) else None,
+                                 options=opts[0] or None)
         self.reset_infos = [self.venv.core.row_info(b) for b in range(self.num_envs)]
         self._reset_seeds()
         self._reset_options()
@@ -58,7 +59,7 @@ class MineTrainBrakingSB3VecEnv(VecEnv):
 
     def step_wait(self) -> VecEnvStepReturn:
         v = self.venv
-        obs, rewards, terminated, truncated, infos = v.step(self._actions)
+        obs, rewards, terminated, truncated, _ = v.step(self._actions)
         dones = terminated | truncated
         # each row's info as the single env gives it (`EnvCore.row_info`, built from the
         # row itself: faster than splitting the batched dict)
@@ -71,7 +72,7 @@ class MineTrainBrakingSB3VecEnv(VecEnv):
                 list_infos[b]["terminal_observation"] = obs[b].copy()
             mask = np.zeros(self.num_envs, dtype=np.bool_)
             mask[rows] = True
-            new_obs, new_infos = v.reset(options={"reset_mask": mask})
+            new_obs, _ = v.reset(options={"reset_mask": mask})
             obs = obs.copy()
             obs[rows] = new_obs[rows]
             for b in rows:

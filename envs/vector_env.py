@@ -72,6 +72,9 @@ class MineTrainBrakingVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator | None] = [None] * B
         self._started = False
         self._viewer: Renderer | None = None
+        #: False: reset and step (without autoreset) return {} for the infos, for a caller
+        #: that reads each row's from ``core.row_info`` (the SB3 adapter)
+        self.batched_infos = True
 
     @property
     def setup(self) -> EnvConfig:
@@ -115,7 +118,7 @@ class MineTrainBrakingVectorEnv(VectorEnv):
         self._active[rows] = True
         self._autoreset[rows] = False
         self._started = True
-        return self.core.obs.copy(), self.core.infos()
+        return self.core.obs.copy(), self.core.infos() if self.batched_infos else {}
 
     # -- steps ---------------------------------------------------------------------
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
@@ -167,7 +170,7 @@ class MineTrainBrakingVectorEnv(VectorEnv):
                 infos["final_info"], infos["_final_info"] = final_infos, done.copy()
         else:
             self._active[:] = ~done
-            obs, infos = core.obs.copy(), core.infos()
+            obs, infos = core.obs.copy(), core.infos() if self.batched_infos else {}
         return obs, rewards, terminated, truncated, infos
 
     def row_info(self, infos: Mapping[str, Any], b: int) -> dict[str, Any]:
