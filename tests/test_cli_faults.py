@@ -414,25 +414,30 @@ def test_the_main_job_runs_twice_in_a_row(tmp_path):
     assert res["all"]["learned (this run)"]["cases"] == 5  # one case per suite
 
 
-def test_a_ctrl_c_in_the_import_machinery_comes_again_after_it():
-    """A SIGINT handled inside importlib's frames (where a module lock's weakref callback
-    would swallow the KeyboardInterrupt) does not raise there; it is sent again and raises
-    in the next frame of the command's own code. Elsewhere it raises at once."""
+def test_a_ctrl_c_where_it_would_be_lost_comes_again_after_it():
+    """A SIGINT handled in importlib's or llvmlite's frames (a module lock's weakref callback,
+    numba's compile callbacks: CPython would swallow the KeyboardInterrupt there) does not
+    raise there; it is sent again and raises in the command's own code. Elsewhere it raises
+    at once."""
     import types
 
-    from train.cli import on_sigint
+    from train.cli import main, on_sigint
 
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert main(["benchmark", "--cases", "0"]) == 2  # main puts Python's handler back
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     with pytest.raises(KeyboardInterrupt):
         on_sigint(signal.SIGINT, sys._getframe())
-    importing = types.SimpleNamespace(
-        f_code=types.SimpleNamespace(co_filename="<frozen importlib._bootstrap>"))
     old = signal.signal(signal.SIGINT, on_sigint)
     try:
-        on_sigint(signal.SIGINT, importing)  # returns: the import goes on
-        t0 = time.monotonic()
-        with pytest.raises(KeyboardInterrupt):
-            while time.monotonic() - t0 < 5.0:
-                time.sleep(0.01)
-        assert time.monotonic() - t0 < 1.0
+        for where in ("<frozen importlib._bootstrap>",  # a module lock's weakref callback
+                      os.path.join(os.sep, "venv", "llvmlite", "binding", "executionengine.py")):
+            frame = types.SimpleNamespace(f_code=types.SimpleNamespace(co_filename=where))
+            on_sigint(signal.SIGINT, frame)  # returns: the import or the compile goes on
+            t0 = time.monotonic()
+            with pytest.raises(KeyboardInterrupt):
+                while time.monotonic() - t0 < 5.0:
+                    time.sleep(0.01)
+            assert time.monotonic() - t0 < 1.0
     finally:
         signal.signal(signal.SIGINT, old)

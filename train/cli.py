@@ -58,16 +58,23 @@ def _os_message(exc: OSError) -> str:
     return f"{exc.strerror}: {path}" if exc.strerror and path else str(exc)
 
 
-#: how long a Ctrl-C that lands in the import machinery waits to be sent again, s
+#: how long a Ctrl-C that lands where it cannot raise waits to be sent again, s
 SIGINT_RETRY_S = 0.05
 
 
+def _cannot_raise_in(frame: Any) -> bool:
+    """Whether a KeyboardInterrupt raised in `frame` would be lost: CPython ignores exceptions
+    in the import system's weakref callbacks (a module lock's) and in ctypes callbacks
+    (llvmlite's, while numba compiles): it prints a traceback and the command runs on."""
+    name = frame.f_code.co_filename
+    return name.startswith("<frozen importlib") or f"{os.sep}llvmlite{os.sep}" in name
+
+
 def on_sigint(signum: int, frame: Any) -> None:
-    """Ctrl-C: KeyboardInterrupt, as Python's default handler raises it, except inside the
-    import machinery. There it can land in a callback whose exceptions CPython ignores (a
-    module lock's weakref callback): it would print a traceback and the command would run
-    on. There the signal is sent again SIGINT_RETRY_S later, when the import has moved on."""
-    if frame is not None and frame.f_code.co_filename.startswith("<frozen importlib"):
+    """Ctrl-C: KeyboardInterrupt, as Python's default handler raises it, except where it
+    would be lost (:func:`_cannot_raise_in`): there the signal is sent again SIGINT_RETRY_S
+    later, when the import or the compile has moved on."""
+    if frame is not None and _cannot_raise_in(frame):
         retry = threading.Timer(SIGINT_RETRY_S, os.kill, (os.getpid(), signal.SIGINT))
         retry.daemon = True
         retry.start()
@@ -78,9 +85,10 @@ def on_sigint(signum: int, frame: Any) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run one command; bad input exits 2 with one line, Ctrl-C exits 130 with one line."""
     prog = _prog(argv)
+    old_handler = None  # Python's default handler, replaced by on_sigint while main runs
     if threading.current_thread() is threading.main_thread() \
             and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-        signal.signal(signal.SIGINT, on_sigint)
+        old_handler = signal.signal(signal.SIGINT, on_sigint)
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -106,6 +114,9 @@ def main(argv: list[str] | None = None) -> int:
         # would then die by SIGINT instead of exiting 130; a string exec() clears the flag.
         exec("pass")  # noqa: S102
         return 130
+    finally:
+        if old_handler is not None:
+            signal.signal(signal.SIGINT, old_handler)
 
 
 if __name__ == "__main__":
