@@ -173,21 +173,6 @@ class MineTrainBrakingVectorEnv(VectorEnv):
             obs, infos = core.obs.copy(), core.infos() if self.batched_infos else {}
         return obs, rewards, terminated, truncated, infos
 
-    def row_info(self, infos: Mapping[str, Any], b: int) -> dict[str, Any]:
-        """The single-env style info dict of train `b` from batched `infos`."""
-        out: dict[str, Any] = {}
-        for k, v in infos.items():
-            if k.startswith("_") or k in ("final_obs", "final_info"):
-                continue
-            if isinstance(v, dict):
-                out[k] = self.row_info(v, b)
-            else:
-                item = v[b]
-                out[k] = item.item() if isinstance(item, np.generic) else item
-        if "stop_distance_m" in out and out["stop_distance_m"] != out["stop_distance_m"]:
-            out["stop_distance_m"] = None
-        return out
-
     # -- rendering -----------------------------------------------------------------
     def render(self) -> np.ndarray | None:
         """A frame of train 0 (side view), like the single env's rgb_array."""

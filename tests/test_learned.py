@@ -370,6 +370,8 @@ def test_the_baseline_computed_while_an_episode_runs_is_its_own():
     """The baselines run on a second thread during the episodes: each episode's last reward
     carries exactly the synchronous baseline of the scenario it ran, over many episodes of
     randomized trains ending at different steps."""
+    import threading
+
     rand = {"randomize": {"mass_t": (0.0, 120.0), "speed_m_s": (1.0, 2.5),
                           "rail": ["dry", "wet", "dirty"]}}
 
@@ -383,8 +385,6 @@ def test_the_baseline_computed_while_an_episode_runs_is_its_own():
         w = SetpointVecEnv(venv, oracle_baseline=baseline)
         w.reset()
         return w
-
-    import threading
 
     on, off = make(True), make(False)
     threads = []

@@ -28,8 +28,9 @@ _X = MI["x"]
 
 @nb.njit(cache=True)
 def oracle_torque(s: np.ndarray, p: np.ndarray, slip_cap: float, margin: float,
-                  out: np.ndarray) -> None:
-    """Per-axle torque (N m per wheel) that holds the weaker wheel of each axle at its peak.
+                  max_torque_nm: float, out: np.ndarray) -> None:
+    """Per-axle torque (N m per wheel) that holds the weaker wheel of each axle at its peak,
+    capped at `max_torque_nm` (and the drive's own limit).
 
     Each wheel's peak creep force at its true load and speed, on the rail under it (the law
     at its position, `envs.physics.model.rail_law`), minus the rolling-resistance moment
@@ -58,7 +59,7 @@ def oracle_torque(s: np.ndarray, p: np.ndarray, slip_cap: float, margin: float,
             if Tk < best:
                 best = Tk
         inertia = 0.5 * I_axle * max(a_body, 0.0) / r
-        out[i] = min(max(best + inertia, 0.0), p[P_M_max])
+        out[i] = min(max(best + inertia, 0.0), p[P_M_max], max_torque_nm)
 
 
 @nb.njit(cache=True)
@@ -95,8 +96,8 @@ def oracle_command(state: np.ndarray, p: np.ndarray, slip_cap: float, margin: fl
     (the env's privileged ``sim.state`` and ``sim.p``), capped at `max_torque_nm`."""
     out = np.zeros(2)
     oracle_torque(np.ascontiguousarray(state, dtype=float), np.ascontiguousarray(p, dtype=float),
-                  float(slip_cap), float(margin), out)
-    return np.minimum(out, max_torque_nm)
+                  float(slip_cap), float(margin), float(max_torque_nm), out)
+    return out
 
 
 @dataclass(frozen=True)
@@ -140,9 +141,7 @@ def _oracle_loop(s: np.ndarray, p: np.ndarray, mag: np.ndarray, h: float, n: int
     tq = np.zeros(2)
     t, max_slip, locked = 0.0, 0.0, False
     while t < t_end_s - 1e-9:
-        oracle_torque(s, p, slip_cap, margin, tq)
-        for i in range(2):
-            tq[i] = min(tq[i], max_torque_nm)
+        oracle_torque(s, p, slip_cap, margin, max_torque_nm, tq)
         for _ in range(n_sub):
             taken = advance(s, tq, mag, p, h, n, work, peak)
             t += taken
