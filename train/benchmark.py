@@ -419,7 +419,8 @@ def plot_paired(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], path: st
     suites = list(summary)
     ncol = min(3, len(suites))
     nrow = math.ceil(len(suites) / ncol)
-    fig, axs = plt.subplots(nrow, ncol, figsize=(4.0 * ncol, 2.8 * nrow), squeeze=False)
+    fig, axs = plt.subplots(nrow, ncol, figsize=(4.0 * ncol, 2.8 * nrow), squeeze=False,
+                            layout="constrained")  # tight_layout warns on small panels
     for ax in axs.flat[len(suites):]:
         ax.set_visible(False)
     for ax, s in zip(axs.flat, suites):
@@ -436,7 +437,6 @@ def plot_paired(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], path: st
         ax.set_xlabel("stop distance vs oracle, %")
         ax.grid(alpha=0.3)
     fig.suptitle("Paired stop distance against the oracle (95 % bootstrap CI)", fontsize=10)
-    fig.tight_layout()
     p = atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return p
