@@ -165,15 +165,18 @@ class SetpointCore:
         return encode(cmd, mag, 3, self.slip.max_torque_nm)
 
 
-def check_training_signals(oracle_baseline: Any, peak_shaping: Any) -> tuple[bool, float]:
+def check_training_signals(oracle_baseline: Any, peak_shaping: Any,
+                           peak_shaping_above: Any = 1.0) -> tuple[bool, float, float]:
     """The privileged training signals of :class:`SetpointVecEnv`, checked: `oracle_baseline`
-    a bool, `peak_shaping` a weight >= 0."""
+    a bool, `peak_shaping` a weight >= 0, `peak_shaping_above` a factor > 0."""
     if not isinstance(oracle_baseline, (bool, np.bool_)):
         raise ValueError(f"oracle_baseline must be true or false, got {oracle_baseline!r}")
-    if isinstance(peak_shaping, bool) or not isinstance(peak_shaping, (int, float, np.number)) \
-            or not math.isfinite(peak_shaping) or peak_shaping < 0:
-        raise ValueError(f"peak_shaping must be a number >= 0, got {peak_shaping!r}")
-    return bool(oracle_baseline), float(peak_shaping)
+    for name, v, strict in (("peak_shaping", peak_shaping, False),
+                            ("peak_shaping_above", peak_shaping_above, True)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) \
+                or not math.isfinite(v) or v < 0 or (strict and v == 0):
+            raise ValueError(f"{name} must be a number {'>' if strict else '>='} 0, got {v!r}")
+    return bool(oracle_baseline), float(peak_shaping), float(peak_shaping_above)
 
 
 class SensorRandomization:
@@ -228,15 +231,16 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
 
     def __init__(self, venv: Any, stack: int = STACK,
                  sensor_randomization: Mapping[str, Any] | None = None, seed: int = 0,
-                 oracle_baseline: bool = False, peak_shaping: float = 0.0) -> None:
+                 oracle_baseline: bool = False, peak_shaping: float = 0.0,
+                 peak_shaping_above: float = 1.0) -> None:
         self.core = SetpointCore(venv.num_envs, stack=stack,
                                  dt=env_setting(venv, "dt", CONTROL_STEP_S))
         super().__init__(venv, observation_space=self.core.observation_space,
                          action_space=self.core.action_space)
         self.sensors = (SensorRandomization(venv.num_envs, **dict(sensor_randomization), seed=seed)
                         if sensor_randomization else None)
-        self.oracle_baseline, self.peak_shaping = check_training_signals(oracle_baseline,
-                                                                         peak_shaping)
+        self.oracle_baseline, self.peak_shaping, self.peak_shaping_above = \
+            check_training_signals(oracle_baseline, peak_shaping, peak_shaping_above)
         self._core_env = env_setting(venv, "core", None) if self.peak_shaping > 0 else None
         if self.peak_shaping > 0 and not hasattr(self._core_env, "batch"):
             raise ValueError("peak_shaping needs the native batched env (envs.sb3_vec)")
@@ -312,12 +316,14 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
         mean over the axles of ln(target / peak)^2, the peak being the true slip of the
         adhesion peak (the mean of the axle's wheels, within TARGET_RANGE), while the train
         is faster than the slip controller's hold speed (slower, the targets do nothing).
-        A dense, immediate signal for a target near the peak; the shipped policy never sees
-        the peak."""
+        A target above the peak counts `peak_shaping_above` times (1: symmetric): past the
+        peak a target costs a slide, below it a little force. A dense, immediate signal for
+        a target near the peak; the shipped policy never sees the peak."""
         batch = self._core_env.batch
         pk = np.clip(batch.axle_peak_slips(), *TARGET_RANGE)
         meas = batch.meas
-        err = np.log(self._targets / pk) ** 2
+        d = np.log(self._targets / pk)
+        err = np.where(d > 0, self.peak_shaping_above, 1.0) * d ** 2
         fast = meas[:, MI["v"]] > self.core.slip.hold_speed
         return np.where(fast, -self.peak_shaping * err.mean(axis=1), 0.0)
 

@@ -336,6 +336,24 @@ def test_peak_shaping_is_zero_at_the_peak_and_grows_with_the_log_distance():
     assert far < plain.step(np.ones((1, 2), np.float32))[1][0]
 
 
+def test_peak_shaping_above_weighs_only_the_targets_past_the_peak():
+    """`peak_shaping_above` 3: a target twice the peak costs 3 times one half of it; the
+    symmetric default gives both the same."""
+    costs = {}
+    for above in (1.0, 3.0):
+        w = _wrapped({"rail": "wet", "speed_m_s": 3.0}, n=1, peak_shaping=0.5,
+                     peak_shaping_above=above)
+        w.step(np.zeros((1, 2), np.float32))
+        pk = np.clip(w._core_env.batch.axle_peak_slips(), *TARGET_RANGE)
+        w._targets = 2.0 * pk
+        high = w.shaping()[0]
+        w._targets = 0.5 * pk
+        costs[above] = (high, w.shaping()[0])
+    assert costs[1.0][0] == pytest.approx(costs[1.0][1]) == pytest.approx(-0.5 * np.log(2.0) ** 2)
+    assert costs[3.0][1] == pytest.approx(costs[1.0][1])
+    assert costs[3.0][0] == pytest.approx(3.0 * costs[1.0][0])
+
+
 def test_the_oracle_baseline_is_subtracted_once_per_episode():
     from agents.baselines import run_oracle_kernel
     from envs.config import DEFAULT_REWARD_WEIGHTS as W
@@ -429,7 +447,8 @@ def test_the_training_signals_refuse_bad_settings():
 
 
 @pytest.mark.parametrize("bad", [{"oracle_baseline": "yes"}, {"peak_shaping": -0.5},
-                                 {"peak_shaping": float("nan")}, {"peak_shaping": "0.5"}])
+                                 {"peak_shaping": float("nan")}, {"peak_shaping": "0.5"},
+                                 {"peak_shaping_above": 0.0}, {"peak_shaping_above": "3"}])
 def test_bad_training_signals_are_refused_before_the_run_folder_is_touched(tmp_path, bad):
     out = tmp_path / "run"
     out.mkdir()

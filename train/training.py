@@ -58,7 +58,8 @@ CONFIG_DIR = Path(__file__).with_name("config")
 #: keys of the yaml that are not algorithm constructor arguments
 _NON_ALGO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "env_kwargs", "eval_freq",
                   "n_eval_envs", "checkpoint_freq", "torch_threads", "numba_threads",
-                  "sensor_randomization", "oracle_baseline", "peak_shaping")
+                  "sensor_randomization", "oracle_baseline", "peak_shaping",
+                  "peak_shaping_above")
 #: checkpoints per run unless asked for another number
 DEFAULT_CHECKPOINTS = 10
 class TrainingInterrupted(KeyboardInterrupt):
@@ -131,7 +132,8 @@ def _now() -> str:
 def make_vec(n_envs: int, scenario: Any, seed: int, env_kwargs: Mapping[str, Any],
              controller: str = "direct",
              sensor_randomization: Mapping[str, Any] | None = None,
-             oracle_baseline: bool = False, peak_shaping: float = 0.0) -> Any:
+             oracle_baseline: bool = False, peak_shaping: float = 0.0,
+             peak_shaping_above: float = 1.0) -> Any:
     """An SB3 VecEnv of `n_envs` trains: the native batched env through its SB3 adapter
     when `envs.sb3_vec` provides one, else a DummyVecEnv of single envs; with the
     ``slip-setpoint`` controller its actions are slip targets (`agents.learned`)."""
@@ -155,16 +157,16 @@ def make_vec(n_envs: int, scenario: Any, seed: int, env_kwargs: Mapping[str, Any
     if not _has_monitor(venv):
         venv = VecMonitor(venv)
     return _wrap_controller(venv, controller, sensor_randomization, seed, oracle_baseline,
-                            peak_shaping)
+                            peak_shaping, peak_shaping_above)
 
 
 def _wrap_controller(venv: Any, controller: str,
                      sensor_randomization: Mapping[str, Any] | None = None,
                      seed: int = 0, oracle_baseline: bool = False,
-                     peak_shaping: float = 0.0) -> Any:
+                     peak_shaping: float = 0.0, peak_shaping_above: float = 1.0) -> Any:
     """The VecEnv the learner sees: the env itself, or its slip-target wrapper (with the
     yaml's `sensor_randomization` of the training sensors and its privileged training
-    signals `oracle_baseline` and `peak_shaping`, if any)."""
+    signals `oracle_baseline`, `peak_shaping` and `peak_shaping_above`, if any)."""
     if controller == "direct":
         if sensor_randomization or oracle_baseline or peak_shaping:
             raise ValueError("sensor_randomization, oracle_baseline and peak_shaping need the "
@@ -175,7 +177,8 @@ def _wrap_controller(venv: Any, controller: str,
     if controller != CONTROLLER:
         raise ValueError(f"controller must be 'direct' or {CONTROLLER!r}, got {controller!r}")
     return SetpointVecEnv(venv, sensor_randomization=sensor_randomization, seed=seed,
-                          oracle_baseline=oracle_baseline, peak_shaping=peak_shaping)
+                          oracle_baseline=oracle_baseline, peak_shaping=peak_shaping,
+                          peak_shaping_above=peak_shaping_above)
 
 
 def _has_monitor(venv: Any) -> bool:
@@ -403,12 +406,14 @@ def _save_interrupted(model: Any, vecnorm: Any, out: Path,
     return TrainingInterrupted(path, done)
 
 
-def training_signals(hp: Mapping[str, Any]) -> tuple[bool, float]:
+def training_signals(hp: Mapping[str, Any]) -> tuple[bool, float, float]:
     """The yaml's privileged training signals of the slip-setpoint controller, checked
-    (`agents.learned.check_training_signals`): `oracle_baseline`, `peak_shaping`."""
+    (`agents.learned.check_training_signals`): `oracle_baseline`, `peak_shaping`,
+    `peak_shaping_above`."""
     from agents.learned import check_training_signals
 
-    return check_training_signals(hp.get("oracle_baseline", False), hp.get("peak_shaping", 0.0))
+    return check_training_signals(hp.get("oracle_baseline", False), hp.get("peak_shaping", 0.0),
+                                  hp.get("peak_shaping_above", 1.0))
 
 
 def _new_meta(algo: str, hp: Mapping[str, Any], controller: str, scenario: Any, seed: int,
@@ -422,7 +427,8 @@ def _new_meta(algo: str, hp: Mapping[str, Any], controller: str, scenario: Any, 
 
         env_kwargs = {**env_kwargs, **ENV_KWARGS}
         extra = {**controller_meta(), "sensor_randomization": hp.get("sensor_randomization"),
-                 **dict(zip(("oracle_baseline", "peak_shaping"), training_signals(hp)))}
+                 **dict(zip(("oracle_baseline", "peak_shaping", "peak_shaping_above"),
+                            training_signals(hp)))}
     total = int(timesteps if timesteps is not None else float(hp.get("n_timesteps", 200_000)))
     return {"run_id": uuid.uuid4().hex, "algo": algo, "env_id": ENV_ID, "env_kwargs": env_kwargs,
             "observation": env_kwargs.get("observation", "full"), "controller": controller,
@@ -485,7 +491,7 @@ def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any 
     setpoint_yaml = CONFIG_DIR / f"{algo}_setpoint.yaml"
     hp = load_hyperparams(algo, setpoint_yaml if controller != "direct" else None)
     hp.update(dict(hyperparams or {}))
-    baseline, shaping = training_signals(hp)  # checked before the run folder is touched
+    baseline, shaping, above = training_signals(hp)  # checked before the run folder is touched
     if plan is None:
         prepare_run_folder(out, overwrite=overwrite)  # refuses a used folder, or clears it
         state, done = None, 0
@@ -510,7 +516,7 @@ def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any 
     set_random_seed(seed + done)  # a resumed run does not replay its first episodes
 
     venv = make_vec(n_envs, scenario, seed + done, env_kwargs, controller,
-                    hp.get("sensor_randomization"), baseline, shaping)
+                    hp.get("sensor_randomization"), baseline, shaping, above)
     norm = hp.get("normalize", True)
     norm_kw = dict(norm) if isinstance(norm, Mapping) else {"norm_obs": bool(norm),
                                                               "norm_reward": bool(norm)}
