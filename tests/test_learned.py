@@ -349,7 +349,8 @@ def test_peak_shaping_above_weighs_only_the_targets_past_the_peak():
         high = w.shaping()[0]
         w._targets = 0.5 * pk
         costs[above] = (high, w.shaping()[0])
-    assert costs[1.0][0] == pytest.approx(costs[1.0][1]) == pytest.approx(-0.5 * np.log(2.0) ** 2)
+    assert costs[1.0][0] == pytest.approx(-0.5 * np.log(2.0) ** 2)
+    assert costs[1.0][1] == pytest.approx(-0.5 * np.log(2.0) ** 2)
     assert costs[3.0][1] == pytest.approx(costs[1.0][1])
     assert costs[3.0][0] == pytest.approx(3.0 * costs[1.0][0])
 
@@ -444,6 +445,8 @@ def test_the_training_signals_refuse_bad_settings():
 
     with pytest.raises(ValueError, match="slip-setpoint"):
         _wrap_controller(dummy, "direct", oracle_baseline=True)
+    with pytest.raises(ValueError, match="peak_shaping_above need the slip-setpoint"):
+        _wrap_controller(dummy, "direct", peak_shaping_above=3.0)
 
 
 @pytest.mark.parametrize("bad", [{"oracle_baseline": "yes"}, {"peak_shaping": -0.5},

@@ -168,9 +168,9 @@ def _wrap_controller(venv: Any, controller: str,
     yaml's `sensor_randomization` of the training sensors and its privileged training
     signals `oracle_baseline`, `peak_shaping` and `peak_shaping_above`, if any)."""
     if controller == "direct":
-        if sensor_randomization or oracle_baseline or peak_shaping:
-            raise ValueError("sensor_randomization, oracle_baseline and peak_shaping need the "
-                             "slip-setpoint controller")
+        if sensor_randomization or oracle_baseline or peak_shaping or peak_shaping_above != 1.0:
+            raise ValueError("sensor_randomization, oracle_baseline, peak_shaping and "
+                             "peak_shaping_above need the slip-setpoint controller")
         return venv
     from agents.learned import CONTROLLER, SetpointVecEnv
 
