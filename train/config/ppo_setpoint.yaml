@@ -32,10 +32,11 @@ MineTrainBraking-v0:
   # `peak_shaping` ln(target / peak)^2 per step, and the oracle's return of each episode's
   # scenario subtracted at its end (a baseline: most of the spread between scenarios goes)
   peak_shaping: 0.5
-  # a target above the peak counts this many times one as far below it (1: symmetric, the
-  # shipped seeds; 3 gained 0.2 points over six seeds on the development set, with more runs
-  # to the 50 m cap on biased sensors: docs/benchmark.md, round 9)
-  peak_shaping_above: 1.0
+  # a target above the peak counts this many times one as far below it (1: symmetric, round
+  # 7's seeds; 3, the shipped seeds since round 10, gained 0.2 points over six seeds on the
+  # development set, with more runs to the 50 m cap on biased sensors: docs/benchmark.md,
+  # rounds 9 and 10)
+  peak_shaping_above: 3.0
   oracle_baseline: true
   # no model selection: the evaluation reward on the 40 selection scenarios stays within
   # noise while the policy learns the rail (the peak matters on a few of them), and picked
