@@ -423,9 +423,16 @@ def test_a_ctrl_c_where_it_would_be_lost_comes_again_after_it():
 
     from train.cli import main, on_sigint
 
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    assert main(["benchmark", "--cases", "0"]) == 2  # main puts Python's handler back
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # Python's handler, whatever the test runner inherited (a background job ignores SIGINT)
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        assert main(["benchmark", "--cases", "0"]) == 2  # main puts Python's handler back
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        assert main(["benchmark", "--cases", "0"]) == 2  # an ignored Ctrl-C stays ignored
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, inherited)
     with pytest.raises(KeyboardInterrupt):
         on_sigint(signal.SIGINT, sys._getframe())
     old = signal.signal(signal.SIGINT, on_sigint)
