@@ -14,14 +14,16 @@ train answers the targets it set. The magnet follows the slip controller's rule.
 training wraps the env with it (:class:`SetpointVecEnv`, an SB3 ``VecEnvWrapper``); the
 shipped model runs through the same core (:class:`LearnedSlipPolicy`), so training and
 deployment compute the same features and actions. Only the training may add two privileged
-signals (docs/benchmark.md): a dense reward for targets near the true adhesion peak
-(`peak_shaping`) and the oracle's return as each episode's baseline (`oracle_baseline`).
+signals (docs/benchmark.md, :class:`TrainingSignals`): a dense reward for targets near the
+true adhesion peak (`peak_shaping`, a target past it counting `peak_shaping_above` times) and
+the oracle's return as each episode's baseline (`oracle_baseline`).
 """
 
 from __future__ import annotations
 
 import math
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import asdict, dataclass, fields
 from typing import Any, Mapping
 
 import numpy as np
@@ -165,18 +167,45 @@ class SetpointCore:
         return encode(cmd, mag, 3, self.slip.max_torque_nm)
 
 
-def check_training_signals(oracle_baseline: Any, peak_shaping: Any,
-                           peak_shaping_above: Any = 1.0) -> tuple[bool, float, float]:
-    """The privileged training signals of :class:`SetpointVecEnv`, checked: `oracle_baseline`
-    a bool, `peak_shaping` a weight >= 0, `peak_shaping_above` a factor > 0."""
-    if not isinstance(oracle_baseline, (bool, np.bool_)):
-        raise ValueError(f"oracle_baseline must be true or false, got {oracle_baseline!r}")
-    for name, v, strict in (("peak_shaping", peak_shaping, False),
-                            ("peak_shaping_above", peak_shaping_above, True)):
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) \
-                or not math.isfinite(v) or v < 0 or (strict and v == 0):
-            raise ValueError(f"{name} must be a number {'>' if strict else '>='} 0, got {v!r}")
-    return bool(oracle_baseline), float(peak_shaping), float(peak_shaping_above)
+@dataclass(frozen=True)
+class TrainingSignals:
+    """The privileged training signals of :class:`SetpointVecEnv`, checked (training only:
+    the policy never reads them; the yaml's keys of the same names, a model's meta).
+
+    `oracle_baseline`: the oracle's return of each episode's scenario is subtracted at its
+    end. `peak_shaping` (>= 0): the weight of the dense reward for targets near the true
+    adhesion peak. `peak_shaping_above` (> 0): how many times a target above the peak counts
+    against one as far below it (1: symmetric)."""
+
+    oracle_baseline: bool = False
+    peak_shaping: float = 0.0
+    peak_shaping_above: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.oracle_baseline, (bool, np.bool_)):
+            raise ValueError(f"oracle_baseline must be true or false, got {self.oracle_baseline!r}")
+        for name, strict in (("peak_shaping", False), ("peak_shaping_above", True)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) \
+                    or not math.isfinite(v) or v < 0 or (strict and v == 0):
+                raise ValueError(f"{name} must be a number {'>' if strict else '>='} 0, got {v!r}")
+            object.__setattr__(self, name, float(v))
+        object.__setattr__(self, "oracle_baseline", bool(self.oracle_baseline))
+
+    @classmethod
+    def from_mapping(cls, m: Mapping[str, Any]) -> TrainingSignals:
+        """The signals named in `m` (a yaml's hyperparameters, a model's meta); the
+        others off (the defaults)."""
+        return cls(**{f.name: m[f.name] for f in fields(cls) if f.name in m})
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @property
+    def any(self) -> bool:
+        """Whether a signal is on (or the shaping's asymmetry is set): the direct controller
+        has none."""
+        return self != TrainingSignals()
 
 
 class SensorRandomization:
@@ -231,16 +260,18 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
 
     def __init__(self, venv: Any, stack: int = STACK,
                  sensor_randomization: Mapping[str, Any] | None = None, seed: int = 0,
-                 oracle_baseline: bool = False, peak_shaping: float = 0.0,
-                 peak_shaping_above: float = 1.0) -> None:
+                 signals: TrainingSignals = TrainingSignals()) -> None:
         self.core = SetpointCore(venv.num_envs, stack=stack,
                                  dt=env_setting(venv, "dt", CONTROL_STEP_S))
         super().__init__(venv, observation_space=self.core.observation_space,
                          action_space=self.core.action_space)
         self.sensors = (SensorRandomization(venv.num_envs, **dict(sensor_randomization), seed=seed)
                         if sensor_randomization else None)
+        if not isinstance(signals, TrainingSignals):
+            raise TypeError(f"signals must be TrainingSignals, got {signals!r}")
+        self.signals = signals
         self.oracle_baseline, self.peak_shaping, self.peak_shaping_above = \
-            check_training_signals(oracle_baseline, peak_shaping, peak_shaping_above)
+            signals.oracle_baseline, signals.peak_shaping, signals.peak_shaping_above
         self._core_env = env_setting(venv, "core", None) if self.peak_shaping > 0 else None
         if self.peak_shaping > 0 and not hasattr(self._core_env, "batch"):
             raise ValueError("peak_shaping needs the native batched env (envs.sb3_vec)")

@@ -281,13 +281,13 @@ def test_the_slide_share_follows_the_inner_loops_slides_and_restarts_with_the_ep
 # ---------------------------------------------------------------------------
 # the privileged training signals: peak shaping and the oracle baseline
 # ---------------------------------------------------------------------------
-def _wrapped(scenario, n=2, **kw):
-    from agents.learned import SetpointVecEnv
+def _wrapped(scenario, n=2, **signals):
+    from agents.learned import SetpointVecEnv, TrainingSignals
     from stable_baselines3.common.vec_env import VecMonitor
 
     venv = VecMonitor(MineTrainBrakingSB3VecEnv(num_envs=n, scenario=scenario, **ENV_KWARGS))
     venv.seed(0)
-    w = SetpointVecEnv(venv, **kw)
+    w = SetpointVecEnv(venv, signals=TrainingSignals(**signals))
     w.reset()
     return w
 
@@ -395,13 +395,13 @@ def test_the_baseline_computed_while_an_episode_runs_is_its_own():
                           "rail": ["dry", "wet", "dirty"]}}
 
     def make(baseline):
-        from agents.learned import SetpointVecEnv
+        from agents.learned import SetpointVecEnv, TrainingSignals
         from stable_baselines3.common.vec_env import VecMonitor
 
         venv = VecMonitor(MineTrainBrakingSB3VecEnv(num_envs=3, scenario=None, **ENV_KWARGS,
                                                     **rand))
         venv.seed(3)
-        w = SetpointVecEnv(venv, oracle_baseline=baseline)
+        w = SetpointVecEnv(venv, signals=TrainingSignals(oracle_baseline=baseline))
         w.reset()
         return w
 
@@ -433,20 +433,50 @@ def test_the_baseline_computed_while_an_episode_runs_is_its_own():
 
 
 def test_the_training_signals_refuse_bad_settings():
-    from agents.learned import SetpointVecEnv
+    from agents.learned import SetpointVecEnv, TrainingSignals
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     with pytest.raises(ValueError, match="peak_shaping"):
         _wrapped("slope-10", peak_shaping=-1.0)
     dummy = DummyVecEnv([lambda: make_env("slope-10", **ENV_KWARGS)])
     with pytest.raises(ValueError, match="batched env"):
-        SetpointVecEnv(dummy, peak_shaping=0.5)
+        SetpointVecEnv(dummy, signals=TrainingSignals(peak_shaping=0.5))
+    with pytest.raises(TypeError, match="signals must be TrainingSignals"):
+        SetpointVecEnv(dummy, signals={"peak_shaping": 0.5})
     from train.training import _wrap_controller
 
     with pytest.raises(ValueError, match="slip-setpoint"):
-        _wrap_controller(dummy, "direct", oracle_baseline=True)
+        _wrap_controller(dummy, "direct", signals=TrainingSignals(oracle_baseline=True))
     with pytest.raises(ValueError, match="peak_shaping_above need the slip-setpoint"):
-        _wrap_controller(dummy, "direct", peak_shaping_above=3.0)
+        _wrap_controller(dummy, "direct", signals=TrainingSignals(peak_shaping_above=3.0))
+
+
+def test_a_resumed_run_trains_on_with_its_own_training_signals(tmp_path, monkeypatch):
+    """The yaml may change while a run waits to be resumed: the resumed run trains with the
+    signals its meta records (and records them), and an override that differs is refused."""
+    import train.training as T
+
+    assert T.training_signals(T.load_hyperparams(
+        "ppo", T.CONFIG_DIR / "ppo_setpoint.yaml")).peak_shaping_above != 2.5
+    out = tmp_path / "run"
+    tiny = {"n_steps": 256, "batch_size": 256}
+    kw = dict(out=out, controller="slip-setpoint", n_envs=1, eval_freq=0, progress_bar=False)
+    train("ppo", 256, "slope-10", hyperparams={**tiny, "peak_shaping_above": 2.5}, **kw)
+    used = []
+    make_vec = T.make_vec
+
+    def spy(*args, **kwargs):
+        used.append(args[6])  # the training signals
+        return make_vec(*args, **kwargs)
+
+    monkeypatch.setattr(T, "make_vec", spy)
+    path = train("ppo", 512, "slope-10", hyperparams=tiny, resume=True, **kw)
+    assert used[-1].peak_shaping_above == 2.5 and used[-1].peak_shaping == 0.5
+    meta = json.loads(path.with_name(path.stem + "_meta.json").read_text())
+    assert meta["timesteps_done"] == 512 and meta["peak_shaping_above"] == 2.5
+    with pytest.raises(ValueError, match="peak_shaping_above: the run was trained with 2.5"):
+        train("ppo", 768, "slope-10", hyperparams={**tiny, "peak_shaping_above": 3.0},
+              resume=True, **kw)
 
 
 @pytest.mark.parametrize("bad", [{"oracle_baseline": "yes"}, {"peak_shaping": -0.5},

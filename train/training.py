@@ -40,6 +40,7 @@ import tempfile
 import threading
 import time
 import uuid
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -132,11 +133,11 @@ def _now() -> str:
 def make_vec(n_envs: int, scenario: Any, seed: int, env_kwargs: Mapping[str, Any],
              controller: str = "direct",
              sensor_randomization: Mapping[str, Any] | None = None,
-             oracle_baseline: bool = False, peak_shaping: float = 0.0,
-             peak_shaping_above: float = 1.0) -> Any:
+             signals: Any = None) -> Any:
     """An SB3 VecEnv of `n_envs` trains: the native batched env through its SB3 adapter
     when `envs.sb3_vec` provides one, else a DummyVecEnv of single envs; with the
-    ``slip-setpoint`` controller its actions are slip targets (`agents.learned`)."""
+    ``slip-setpoint`` controller its actions are slip targets (`agents.learned`), with
+    the privileged training `signals` (`agents.learned.TrainingSignals`, None: none)."""
     try:
         from envs.sb3_vec import MineTrainBrakingSB3VecEnv
     except ImportError:  # the adapter is optional: fall back to single envs
@@ -156,29 +157,27 @@ def make_vec(n_envs: int, scenario: Any, seed: int, env_kwargs: Mapping[str, Any
 
     if not _has_monitor(venv):
         venv = VecMonitor(venv)
-    return _wrap_controller(venv, controller, sensor_randomization, seed, oracle_baseline,
-                            peak_shaping, peak_shaping_above)
+    return _wrap_controller(venv, controller, sensor_randomization, seed, signals)
 
 
 def _wrap_controller(venv: Any, controller: str,
                      sensor_randomization: Mapping[str, Any] | None = None,
-                     seed: int = 0, oracle_baseline: bool = False,
-                     peak_shaping: float = 0.0, peak_shaping_above: float = 1.0) -> Any:
+                     seed: int = 0, signals: Any = None) -> Any:
     """The VecEnv the learner sees: the env itself, or its slip-target wrapper (with the
     yaml's `sensor_randomization` of the training sensors and its privileged training
-    signals `oracle_baseline`, `peak_shaping` and `peak_shaping_above`, if any)."""
+    `signals`, an `agents.learned.TrainingSignals`, if any)."""
+    from agents.learned import CONTROLLER, SetpointVecEnv, TrainingSignals
+
+    signals = TrainingSignals() if signals is None else signals
     if controller == "direct":
-        if sensor_randomization or oracle_baseline or peak_shaping or peak_shaping_above != 1.0:
+        if sensor_randomization or signals.any:
             raise ValueError("sensor_randomization, oracle_baseline, peak_shaping and "
                              "peak_shaping_above need the slip-setpoint controller")
         return venv
-    from agents.learned import CONTROLLER, SetpointVecEnv
-
     if controller != CONTROLLER:
         raise ValueError(f"controller must be 'direct' or {CONTROLLER!r}, got {controller!r}")
     return SetpointVecEnv(venv, sensor_randomization=sensor_randomization, seed=seed,
-                          oracle_baseline=oracle_baseline, peak_shaping=peak_shaping,
-                          peak_shaping_above=peak_shaping_above)
+                          signals=signals)
 
 
 def _has_monitor(venv: Any) -> bool:
@@ -368,7 +367,7 @@ def _sigint_handled_by(handler: Any):
 
 
 def _compile_kernels(scenario: Any, env_kwargs: Mapping[str, Any], controller: str,
-                     oracle_baseline: bool = False, peak_shaping: float = 0.0) -> None:
+                     signals: Any = None) -> None:
     """Compile the env's numba kernels (or load them from numba's cache) before learning
     starts, with Ctrl-C deferred to the end. A SIGINT that lands inside LLVM's compile
     callbacks kills the process (a segfault, rc -11) instead of raising KeyboardInterrupt;
@@ -378,11 +377,12 @@ def _compile_kernels(scenario: Any, env_kwargs: Mapping[str, Any], controller: s
     oracle's run) compile with them."""
     pending: list[int] = []
     with _sigint_handled_by(lambda signum, frame: pending.append(signum)):
-        venv = make_vec(2, scenario, 0, env_kwargs, controller, None, False, peak_shaping)
+        shaping = None if signals is None else replace(signals, oracle_baseline=False)
+        venv = make_vec(2, scenario, 0, env_kwargs, controller, None, shaping)
         venv.reset()
         venv.step(np.zeros((2, *venv.action_space.shape), dtype=np.float32))
         venv.close()
-        if oracle_baseline:
+        if signals is not None and signals.oracle_baseline:
             from agents.baselines import run_oracle_kernel
             from envs.scenarios import make_scenario
 
@@ -406,14 +406,13 @@ def _save_interrupted(model: Any, vecnorm: Any, out: Path,
     return TrainingInterrupted(path, done)
 
 
-def training_signals(hp: Mapping[str, Any]) -> tuple[bool, float, float]:
-    """The yaml's privileged training signals of the slip-setpoint controller, checked
-    (`agents.learned.check_training_signals`): `oracle_baseline`, `peak_shaping`,
-    `peak_shaping_above`."""
-    from agents.learned import check_training_signals
+def training_signals(hp: Mapping[str, Any]) -> Any:
+    """The yaml's privileged training signals of the slip-setpoint controller, checked: an
+    `agents.learned.TrainingSignals` (`oracle_baseline`, `peak_shaping`,
+    `peak_shaping_above`; those the yaml does not name are off)."""
+    from agents.learned import TrainingSignals
 
-    return check_training_signals(hp.get("oracle_baseline", False), hp.get("peak_shaping", 0.0),
-                                  hp.get("peak_shaping_above", 1.0))
+    return TrainingSignals.from_mapping(hp)
 
 
 def _new_meta(algo: str, hp: Mapping[str, Any], controller: str, scenario: Any, seed: int,
@@ -427,14 +426,31 @@ def _new_meta(algo: str, hp: Mapping[str, Any], controller: str, scenario: Any, 
 
         env_kwargs = {**env_kwargs, **ENV_KWARGS}
         extra = {**controller_meta(), "sensor_randomization": hp.get("sensor_randomization"),
-                 **dict(zip(("oracle_baseline", "peak_shaping", "peak_shaping_above"),
-                            training_signals(hp)))}
+                 **training_signals(hp).as_dict()}
     total = int(timesteps if timesteps is not None else float(hp.get("n_timesteps", 200_000)))
     return {"run_id": uuid.uuid4().hex, "algo": algo, "env_id": ENV_ID, "env_kwargs": env_kwargs,
             "observation": env_kwargs.get("observation", "full"), "controller": controller,
             **extra, "scenario": scenario, "seed": seed,
             "n_envs": int(n_envs or hp.get("n_envs", 8)),
             "timesteps": total, "command": _command(), "created": _now()}
+
+
+#: what a run's meta records of how it was trained that a resumed run keeps (the yaml may
+#: have changed since): the training signals and the sensor randomization
+RUN_SETTINGS = ("oracle_baseline", "peak_shaping", "peak_shaping_above", "sensor_randomization")
+
+
+def _with_run_settings(hp: Mapping[str, Any], run_meta: Mapping[str, Any],
+                       hyperparams: Mapping[str, Any] | None) -> dict[str, Any]:
+    """`hp` with the run's own RUN_SETTINGS, so that a resumed run trains on as its meta
+    says it was trained (the yaml's, where an older meta lacks one); an override of
+    `hyperparams` that differs from the run's is refused."""
+    run = {k: run_meta[k] for k in RUN_SETTINGS if k in run_meta}
+    for k, v in (hyperparams or {}).items():
+        if k in run and json.loads(json.dumps(v, default=str)) != run[k]:
+            raise ValueError(f"{k}: the run was trained with {run[k]!r} and a resumed run "
+                             f"keeps it, got {v!r}")
+    return {**hp, **run}
 
 
 def _resumed_meta(plan: Mapping[str, Any], out: Path) -> dict[str, Any]:
@@ -491,7 +507,9 @@ def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any 
     setpoint_yaml = CONFIG_DIR / f"{algo}_setpoint.yaml"
     hp = load_hyperparams(algo, setpoint_yaml if controller != "direct" else None)
     hp.update(dict(hyperparams or {}))
-    baseline, shaping, above = training_signals(hp)  # checked before the run folder is touched
+    if plan is not None:
+        hp = _with_run_settings(hp, plan["meta"], hyperparams)
+    signals = training_signals(hp)  # checked before the run folder is touched
     if plan is None:
         prepare_run_folder(out, overwrite=overwrite)  # refuses a used folder, or clears it
         state, done = None, 0
@@ -499,6 +517,9 @@ def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any 
     else:
         state, done = (plan["path"], plan["meta"]), plan["done"]
         meta = _resumed_meta(plan, out)
+        if controller != "direct":  # an older meta may lack one: it records what is used
+            meta.update({"sensor_randomization": hp.get("sensor_randomization"),
+                         **signals.as_dict()})
     n_envs, total, env_kwargs = int(meta["n_envs"]), int(meta["timesteps"]), meta["env_kwargs"]
 
     import torch
@@ -512,11 +533,11 @@ def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any 
         import numba
 
         numba.set_num_threads(min(int(hp["numba_threads"]), numba.config.NUMBA_NUM_THREADS))
-    _compile_kernels(scenario, env_kwargs, controller, baseline, shaping)
+    _compile_kernels(scenario, env_kwargs, controller, signals)
     set_random_seed(seed + done)  # a resumed run does not replay its first episodes
 
     venv = make_vec(n_envs, scenario, seed + done, env_kwargs, controller,
-                    hp.get("sensor_randomization"), baseline, shaping, above)
+                    hp.get("sensor_randomization"), signals)
     norm = hp.get("normalize", True)
     norm_kw = dict(norm) if isinstance(norm, Mapping) else {"norm_obs": bool(norm),
                                                               "norm_reward": bool(norm)}
