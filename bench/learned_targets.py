@@ -1,7 +1,7 @@
 """Which set points a learned slip-target model chooses on each rail. Prints figures.
 
     python bench/learned_targets.py SPEC [SPEC ...] [--mass 60 --slope 25 --speed 3.5]
-    python bench/learned_targets.py SPEC [SPEC ...] --case adhesion-035
+    python bench/learned_targets.py SPEC [SPEC ...] --case adhesion-035 [--dev]
 
 SPEC is a saved model of ``--controller slip-setpoint`` (``default`` or a path). On one
 scenario (the mass, slope and speed given) for each named rail, with and without the
@@ -11,6 +11,7 @@ reads the rail from what it measures sets about 0.02-0.03 on a dirty rail and 0.
 wet one (bench/target_bound.py: the best fixed set points); one that sets the same targets
 on every rail has learned little beyond the slip controller's own set point. With ``--case``
 it runs one benchmark case instead (its train, rail and sensors, as `minebrake benchmark`
+draws it; with ``--dev`` the development set's case of that name, as `bench/dev_set.py`
 draws it), to see the targets behind a lost case.
 """
 
@@ -24,7 +25,7 @@ from machine import header  # bench/machine.py, beside this script
 import agents.learned as learned
 from agents.loading import load_policy
 from envs.scenarios import RAILS
-from train.benchmark import Case, make_cases
+from train.benchmark import Case, development_cases, make_cases
 from train.evaluation import _policy_env_kwargs, make_env
 
 SKIP_S = 2.0
@@ -61,13 +62,15 @@ def targets_on(pol, config: dict, env_kwargs: dict | None = None, seed: int = 0
     return t.mean(axis=0), float(info["distance_m"]), bool(info["success"])
 
 
-def benchmark_case(case_id: str) -> Case:
-    """The benchmark case named `case_id` (suite-index, as in episodes.csv)."""
+def benchmark_case(case_id: str, dev: bool = False) -> Case:
+    """The benchmark case named `case_id` (suite-index, as in episodes.csv), or with `dev`
+    the development set's (index as `bench/dev_set.py` prints it)."""
     suite, _, index = case_id.rpartition("-")
     if not suite or not index.isdigit():
         raise SystemExit(f"--case {case_id!r}: expected SUITE-INDEX, e.g. adhesion-035")
     try:
-        cases = make_cases(suite, int(index) + 1)
+        cases = (development_cases(int(index) + 1, [suite]) if dev
+                 else make_cases(suite, int(index) + 1))
     except ValueError as e:  # an unknown suite
         raise SystemExit(f"--case {case_id!r}: {e}") from None
     for case in cases:
@@ -83,11 +86,13 @@ def main() -> None:
     ap.add_argument("--slope", type=float, default=25.0, help="per mille")
     ap.add_argument("--speed", type=float, default=3.5, help="m/s")
     ap.add_argument("--case", help="one benchmark case instead, e.g. adhesion-035")
+    ap.add_argument("--dev", action="store_true",
+                    help="--case names a development-set case (bench/dev_set.py)")
     args = ap.parse_args()
     print(header())
     if args.case:
-        case = benchmark_case(args.case)
-        print(f"{case.id}: {case.config}; mean target of axle 1 / axle 2 after {SKIP_S:g} s, "
+        case = benchmark_case(args.case, args.dev)
+        print(f"{case.id}: {case.config} {case.env_kwargs}; mean target of axle 1 / axle 2 after {SKIP_S:g} s, "
               f"stop distance (x: failed)")
         for spec in args.specs:
             pol = load_policy(spec)
