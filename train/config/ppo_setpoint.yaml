@@ -34,7 +34,7 @@ MineTrainBraking-v0:
   peak_shaping: 0.5
   # a target above the peak counts this many times one as far below it (1: symmetric, round
   # 7's seeds; 3, the shipped seeds since round 10, gained 0.2 points over six seeds on the
-  # development set, with more runs to the 50 m cap on biased sensors: docs/benchmark.md,
+  # development set, with more runs to the 50 m cap on noisy sensors: docs/benchmark.md,
   # rounds 9 and 10)
   peak_shaping_above: 3.0
   oracle_baseline: true
