@@ -14,11 +14,9 @@ file but `--against` and the oracle.
 from __future__ import annotations
 
 import argparse
-import csv
 import os
-from collections import defaultdict
 
-import numpy as np
+from train.benchmark import REFERENCE, paired_stop_against, read_episodes
 
 
 def main() -> None:
@@ -30,15 +28,11 @@ def main() -> None:
     if not os.path.isfile(args.episodes):
         raise SystemExit(f"no {args.episodes}: run `minebrake compare --model default --out "
                          f"docs/results` (or `minebrake benchmark --out DIR`) first")
-    with open(args.episodes, newline="") as f:
-        rows = list(csv.DictReader(f))
-    cases: dict[tuple[str, str], dict[str, dict]] = defaultdict(dict)
-    for r in rows:
-        cases[(r["suite"], r["case"])][r["policy"]] = r
+    rows = read_episodes(args.episodes)
     names = sorted({r["policy"] for r in rows})
     if args.against not in names:
         raise SystemExit(f"--against {args.against!r} is not in {args.episodes}: {names}")
-    policies = args.policies or [p for p in names if p not in (args.against, "oracle")]
+    policies = args.policies or [p for p in names if p not in (args.against, REFERENCE)]
     for p in policies:
         if p not in names:
             raise SystemExit(f"policy {p!r} is not in {args.episodes}: {names}")
@@ -47,13 +41,8 @@ def main() -> None:
     for suite in (*suites, "all"):
         cells = []
         for p in policies:
-            ratios = [float(v[p]["stop_distance_m"]) / float(v[args.against]["stop_distance_m"])
-                      - 1.0 for (s, _), v in cases.items()
-                      if suite in ("all", s) and p in v and args.against in v
-                      and v[p]["feasible"] == "True" and v[p]["success"] == "True"
-                      and v[args.against]["success"] == "True"]
-            cells.append(f"{p} {100 * np.mean(ratios):+.2f} % ({len(ratios)})" if ratios
-                         else f"{p} -")
+            mean, n = paired_stop_against(rows, p, args.against, suite)
+            cells.append(f"{p} {100 * mean:+.2f} % ({n})" if n else f"{p} -")
         print(f"  {suite:10s} " + " | ".join(cells))
 
 

@@ -173,6 +173,55 @@ def test_metrics_by_hand():
     assert B.summarize(rows)["random"]["oracle"]["paired_stop_ratio"] == 0.0
 
 
+def _suite_rows(suite, stops, lock=None):
+    """One suite's rows: {policy: [stop distance or None (a failure) per case]}, the oracle
+    stopping every case (all feasible); `lock` a (policy, case index) that locks a wheel."""
+    rows = []
+    for policy, ds in stops.items():
+        for i, d in enumerate(ds):
+            r = _row(f"{suite}-{i:03d}", policy, True, d is not None and d <= 40.0, d or 45.0)
+            r["suite"] = suite
+            r["lock_time_share"] = 0.1 if lock == (policy, i) else 0.0
+            rows.append(r)
+    return rows
+
+
+def test_the_issue_targets_name_each_miss():
+    """Issue 11's targets, checked per suite: success >= 99 % and >= the anchor's, a paired
+    stop shorter than the anchor's and within 3 % of the oracle's, no lock-up."""
+    oracle = [20.0] * 100
+    good = {"oracle": oracle, "slip": [21.0] * 100, "p": [20.4] * 100}
+    rows = _suite_rows("a", good)
+    # suite b: p loses two cases (98 %, below 99 % and below slip's 99 %), stops 4 % past
+    # the oracle, longer than slip, and locks a wheel on a case it still stops
+    rows += _suite_rows("b", {"oracle": oracle, "slip": [20.6] * 99 + [None],
+                              "p": [20.8] * 98 + [None, None]}, lock=("p", 5))
+    summary = B.summarize(rows)
+    assert B.paired_stop_against(rows, "p", "slip", "a") == (pytest.approx(20.4 / 21.0 - 1), 100)
+    assert B.paired_stop_against(rows, "p", "slip", "b")[1] == 98  # the cases both stop
+    misses = B.target_misses(summary, rows, "p", "slip")
+    assert [m.split(":")[0] for m in misses] == ["b"] * 5
+    assert misses[0] == "b: success 98.0 % < 99.0 %"
+    assert misses[1] == "b: success 98.0 % < slip's 99.0 %"
+    assert misses[2].startswith("b: stop +0.97 % against slip's (98 cases)")
+    assert misses[3] == "b: stop +4.00 % past the oracle's > 3 %"
+    assert misses[4] == "b: 1 lock-ups on feasible cases"
+    assert B.target_misses(B.summarize(_suite_rows("a", good)), _suite_rows("a", good),
+                           "p", "slip") == []
+
+
+def test_read_episodes_gives_back_what_the_benchmark_wrote(tmp_path):
+    rows = [{**_row("a", "oracle", True, True, 20.0), "stopped": True, "distance_m": 20.0},
+            {**_row("a", "p", True, False, None), "stopped": False, "distance_m": 50.0}]
+    path = tmp_path / "episodes.csv"
+    path.write_text(B.episodes_csv(rows))
+    back = B.read_episodes(path)
+    assert back == rows
+    path.write_text(B.episodes_csv([{**rows[0], "success": "yes"}]))
+    with pytest.raises(ValueError, match="success must be True or False, got 'yes'"):
+        B.read_episodes(path)
+
+
 def test_bootstrap_ci():
     assert B.bootstrap_ci([]) is None and B.bootstrap_ci([0.0, 0.0]) == [0.0, 0.0]
     v = np.random.default_rng(0).normal(1.0, 1.0, 400)

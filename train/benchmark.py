@@ -44,6 +44,9 @@ PATCH_START_M = (5.0, 25.0)
 PATCH_LENGTH_M = (5.0, 20.0)
 SENSOR_NOISE = (0.002, 0.01)
 SPEED_SENSOR_BIAS = (-0.03, 0.03)
+#: issue 11's targets for a learned controller, on every suite (docs/benchmark.md)
+TARGET_SUCCESS = 0.99
+TARGET_STOP_VS_ORACLE = 0.03
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_SEED = 20261215
 CI_LEVEL = 0.95
@@ -328,6 +331,66 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, dict[str
         in_s = [r for r in rows if s in ("all", r["suite"])]
         out[s] = {p: suite_metrics([r for r in in_s if r["policy"] == p], ref) for p in policies}
     return out
+
+
+def paired_stop_against(rows: Sequence[Mapping[str, Any]], policy: str, against: str,
+                        suite: str = "all") -> tuple[float | None, int]:
+    """The mean of stop / stop of `against` - 1 over the feasible cases of `suite` that both
+    stop within the limit, and their number. Two policies on the same cases: the benchmark's
+    stop vs oracle pairs each one with the oracle on the cases *it* stops."""
+    by_case: dict[str, dict[str, Mapping[str, Any]]] = {}
+    for r in rows:
+        if suite in ("all", r["suite"]) and r["policy"] in (policy, against):
+            by_case.setdefault(r["case"], {})[r["policy"]] = r
+    ratios = [v[policy]["stop_distance_m"] / v[against]["stop_distance_m"] - 1.0
+              for v in by_case.values() if policy in v and against in v
+              and v[policy]["feasible"] and v[policy]["success"] and v[against]["success"]]
+    return _mean(ratios), len(ratios)
+
+
+def target_misses(summary: Mapping[str, Mapping[str, Mapping[str, Any]]],
+                  rows: Sequence[Mapping[str, Any]], policy: str, against: str = "slip"
+                  ) -> list[str]:
+    """Issue 11's targets that `policy` misses, one line each (empty: it meets them all). On
+    every suite: success on the feasible cases >= TARGET_SUCCESS and >= `against`'s; a mean
+    stop shorter than `against`'s (paired) and within TARGET_STOP_VS_ORACLE of the oracle's;
+    no lock-up on a feasible case."""
+    misses = []
+    for suite in (s for s in summary if s != "all"):
+        m, a = summary[suite][policy], summary[suite][against]
+        rate, base = m["feasible_success_rate"], a["feasible_success_rate"]
+        if rate is not None and rate < TARGET_SUCCESS:
+            misses.append(f"{suite}: success {_pct(rate)} < {_pct(TARGET_SUCCESS)}")
+        if rate is not None and base is not None and rate < base:
+            misses.append(f"{suite}: success {_pct(rate)} < {against}'s {_pct(base)}")
+        paired, n = paired_stop_against(rows, policy, against, suite)
+        if paired is not None and paired >= 0.0:
+            misses.append(f"{suite}: stop {100 * paired:+.2f} % against {against}'s ({n} cases)")
+        stop = m["paired_stop_ratio"]
+        if stop is not None and stop > TARGET_STOP_VS_ORACLE:
+            misses.append(f"{suite}: stop {100 * stop:+.2f} % past the oracle's "
+                          f"> {100 * TARGET_STOP_VS_ORACLE:.0f} %")
+        if m["feasible_lockups"]:
+            misses.append(f"{suite}: {m['feasible_lockups']} lock-ups on feasible cases")
+    return misses
+
+
+def read_episodes(path: str | os.PathLike) -> list[dict[str, Any]]:
+    """The rows of an ``episodes.csv`` a benchmark wrote, with their types back (what
+    :func:`summarize` and :func:`paired_stop_against` read)."""
+    def number(v: str) -> float | None:
+        return float(v) if v != "" else None
+
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        for k in ("feasible", "success", "stopped"):
+            if r[k] not in ("True", "False"):
+                raise ValueError(f"{path}: {k} must be True or False, got {r[k]!r}")
+            r[k] = r[k] == "True"
+        for k in ("stop_distance_m", "distance_m", "lock_time_share", "magnet_on_s"):
+            r[k] = number(r[k])
+    return rows
 
 
 # ---------------------------------------------------------------------------

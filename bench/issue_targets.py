@@ -1,0 +1,48 @@
+"""Which of issue 11's targets each learned policy meets on a benchmark. Prints figures.
+
+    python bench/issue_targets.py [--episodes docs/results/episodes.csv] [--against slip] [POLICY ...]
+
+Reads the per-case rows a benchmark wrote (`minebrake compare --model default --out
+docs/results`, or `minebrake benchmark --out DIR`: ``episodes.csv``) and checks, for each
+policy on every suite (`train.benchmark.target_misses`): success on the oracle-feasible cases
+>= 99 % and >= the `--against` controller's; a mean stop shorter than its on the cases both
+stop, and within 3 % of the oracle's; no lock-up on a feasible case. Prints the misses of each
+policy, one per line, and their count. Default policies: every one in the file but
+`--against`, the oracle and the best fixed torques.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from train.benchmark import REFERENCE, read_episodes, summarize, target_misses
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("policies", nargs="*")
+    ap.add_argument("--episodes", default="docs/results/episodes.csv")
+    ap.add_argument("--against", default="slip")
+    args = ap.parse_args()
+    if not os.path.isfile(args.episodes):
+        raise SystemExit(f"no {args.episodes}: run `minebrake compare --model default --out "
+                         f"docs/results` (or `minebrake benchmark --out DIR`) first")
+    rows = read_episodes(args.episodes)
+    names = list(dict.fromkeys(r["policy"] for r in rows))
+    for p in (args.against, *args.policies):
+        if p not in names:
+            raise SystemExit(f"policy {p!r} is not in {args.episodes}: {names}")
+    policies = args.policies or [p for p in names if p not in (args.against, REFERENCE)
+                                 and not p.startswith("best-fixed")]
+    summary = summarize(rows)
+    print(f"issue 11's targets against {args.against} ({args.episodes})")
+    for p in policies:
+        misses = target_misses(summary, rows, p, args.against)
+        print(f"  {p}: " + (f"misses {len(misses)}" if misses else "meets every target"))
+        for m in misses:
+            print(f"    {m}")
+
+
+if __name__ == "__main__":
+    main()
