@@ -183,7 +183,8 @@ class TrainingSignals:
 
     def __post_init__(self) -> None:
         if not isinstance(self.oracle_baseline, (bool, np.bool_)):
-            raise ValueError(f"oracle_baseline must be true or false, got {self.oracle_baseline!r}")
+            raise ValueError(f"oracle_baseline must be true or false, "
+                             f"got {self.oracle_baseline!r}")
         for name, strict in (("peak_shaping", False), ("peak_shaping_above", True)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) \
@@ -270,12 +271,11 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
         if not isinstance(signals, TrainingSignals):
             raise TypeError(f"signals must be TrainingSignals, got {signals!r}")
         self.signals = signals
-        self.oracle_baseline, self.peak_shaping, self.peak_shaping_above = \
-            signals.oracle_baseline, signals.peak_shaping, signals.peak_shaping_above
-        self._core_env = env_setting(venv, "core", None) if self.peak_shaping > 0 else None
-        if self.peak_shaping > 0 and not hasattr(self._core_env, "batch"):
+        shaped = signals.peak_shaping > 0
+        self._core_env = env_setting(venv, "core", None) if shaped else None
+        if shaped and not hasattr(self._core_env, "batch"):
             raise ValueError("peak_shaping needs the native batched env (envs.sb3_vec)")
-        if self.oracle_baseline:
+        if self.signals.oracle_baseline:
             self.weights = dict(env_setting(venv, "reward_weights", None) or {})
             self.margin_m = float(env_setting(venv, "overshoot_margin_m", 10.0))
             self.max_torque_nm = float(env_setting(venv, "max_torque_nm", 2000.0))
@@ -321,7 +321,7 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
                 self._pending[b] = (scenario, self._pool.submit(self.baseline, scenario))
 
     def close(self) -> None:
-        if self.oracle_baseline:
+        if self.signals.oracle_baseline:
             self._pool.shutdown(wait=True, cancel_futures=True)
         super().close()
 
@@ -333,7 +333,7 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
         return self.sensors.apply(obs)
 
     def reset(self) -> np.ndarray:
-        if self.oracle_baseline:  # every episode begins afresh
+        if self.signals.oracle_baseline:  # every episode begins afresh
             self._pending = [None] * self.num_envs
         starts = np.ones(self.num_envs, dtype=bool)
         return self.core.observe(self._read(self.venv.reset(), starts), starts)
@@ -354,13 +354,13 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
         pk = np.clip(batch.axle_peak_slips(), *TARGET_RANGE)
         meas = batch.meas
         d = np.log(self._targets / pk)
-        err = np.where(d > 0, self.peak_shaping_above, 1.0) * d ** 2
+        err = np.where(d > 0, self.signals.peak_shaping_above, 1.0) * d ** 2
         fast = meas[:, MI["v"]] > self.core.slip.hold_speed
-        return np.where(fast, -self.peak_shaping * err.mean(axis=1), 0.0)
+        return np.where(fast, -self.signals.peak_shaping * err.mean(axis=1), 0.0)
 
     def step_wait(self) -> Any:
         obs, rewards, dones, infos = self.venv.step_wait()
-        if self.peak_shaping > 0:  # the rows that ended were reset: their peaks are new
+        if self.signals.peak_shaping > 0:  # the rows that ended were reset: their peaks are new
             rewards = rewards + np.where(dones, 0.0, self.shaping()).astype(rewards.dtype)
         for b in np.flatnonzero(dones):
             term = infos[b].get("terminal_observation")
@@ -369,9 +369,9 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
                 if self.sensors is not None:  # the ended episode's sensors
                     term = self.sensors.apply(term[None], np.array([b]))[0]
                 infos[b]["terminal_observation"] = self.core.peek(int(b), term)
-            if self.oracle_baseline:
+            if self.signals.oracle_baseline:
                 rewards[b] -= self._episode_baseline(int(b), infos[b]["scenario"])
-        if self.oracle_baseline:
+        if self.signals.oracle_baseline:
             self._start_baselines(infos, dones)
         starts = np.asarray(dones, dtype=bool)
         return self.core.observe(self._read(obs, starts), starts), rewards, dones, infos

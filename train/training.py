@@ -425,8 +425,7 @@ def _new_meta(algo: str, hp: Mapping[str, Any], controller: str, scenario: Any, 
         from agents.learned import ENV_KWARGS, controller_meta
 
         env_kwargs = {**env_kwargs, **ENV_KWARGS}
-        extra = {**controller_meta(), "sensor_randomization": hp.get("sensor_randomization"),
-                 **training_signals(hp).as_dict()}
+        extra = {**controller_meta(), **_recorded_settings(hp)}
     total = int(timesteps if timesteps is not None else float(hp.get("n_timesteps", 200_000)))
     return {"run_id": uuid.uuid4().hex, "algo": algo, "env_id": ENV_ID, "env_kwargs": env_kwargs,
             "observation": env_kwargs.get("observation", "full"), "controller": controller,
@@ -438,6 +437,12 @@ def _new_meta(algo: str, hp: Mapping[str, Any], controller: str, scenario: Any, 
 #: what a run's meta records of how it was trained that a resumed run keeps (the yaml may
 #: have changed since): the training signals and the sensor randomization
 RUN_SETTINGS = ("oracle_baseline", "peak_shaping", "peak_shaping_above", "sensor_randomization")
+
+
+def _recorded_settings(hp: Mapping[str, Any]) -> dict[str, Any]:
+    """The RUN_SETTINGS a slip-setpoint run's meta records, from its hyperparameters."""
+    return {"sensor_randomization": hp.get("sensor_randomization"),
+            **training_signals(hp).as_dict()}
 
 
 def _with_run_settings(hp: Mapping[str, Any], run_meta: Mapping[str, Any],
@@ -518,8 +523,7 @@ def train(algo: str | None = "ppo", timesteps: int | None = None, scenario: Any 
         state, done = (plan["path"], plan["meta"]), plan["done"]
         meta = _resumed_meta(plan, out)
         if controller != "direct":  # an older meta may lack one: it records what is used
-            meta.update({"sensor_randomization": hp.get("sensor_randomization"),
-                         **signals.as_dict()})
+            meta.update(_recorded_settings(hp))
     n_envs, total, env_kwargs = int(meta["n_envs"]), int(meta["timesteps"]), meta["env_kwargs"]
 
     import torch
