@@ -13,29 +13,15 @@ file but `--against` and the oracle.
 
 from __future__ import annotations
 
-import argparse
-import os
+from episodes_cli import parse  # bench/episodes_cli.py, beside this script
 
-from train.benchmark import REFERENCE, paired_stop_against, read_episodes
+from train.benchmark import REFERENCE, paired_stop_against
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("policies", nargs="*")
-    ap.add_argument("--episodes", default="docs/results/episodes.csv")
-    ap.add_argument("--against", default="slip")
-    args = ap.parse_args()
-    if not os.path.isfile(args.episodes):
-        raise SystemExit(f"no {args.episodes}: run `minebrake compare --model default --out "
-                         f"docs/results` (or `minebrake benchmark --out DIR`) first")
-    rows = read_episodes(args.episodes)
+    args, rows = parse(__doc__.splitlines()[0])
     names = sorted({r["policy"] for r in rows})
-    if args.against not in names:
-        raise SystemExit(f"--against {args.against!r} is not in {args.episodes}: {names}")
     policies = args.policies or [p for p in names if p not in (args.against, REFERENCE)]
-    for p in policies:
-        if p not in names:
-            raise SystemExit(f"policy {p!r} is not in {args.episodes}: {names}")
     suites = list(dict.fromkeys(r["suite"] for r in rows))  # in the file's order
     print(f"stop / stop of {args.against} - 1 on the feasible cases both stop ({args.episodes})")
     for suite in (*suites, "all"):

@@ -13,26 +13,14 @@ policy, one per line, and their count. Default policies: every one in the file b
 
 from __future__ import annotations
 
-import argparse
-import os
+from episodes_cli import parse  # bench/episodes_cli.py, beside this script
 
-from train.benchmark import REFERENCE, read_episodes, summarize, target_misses
+from train.benchmark import REFERENCE, summarize, target_misses
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("policies", nargs="*")
-    ap.add_argument("--episodes", default="docs/results/episodes.csv")
-    ap.add_argument("--against", default="slip")
-    args = ap.parse_args()
-    if not os.path.isfile(args.episodes):
-        raise SystemExit(f"no {args.episodes}: run `minebrake compare --model default --out "
-                         f"docs/results` (or `minebrake benchmark --out DIR`) first")
-    rows = read_episodes(args.episodes)
-    names = list(dict.fromkeys(r["policy"] for r in rows))
-    for p in (args.against, *args.policies):
-        if p not in names:
-            raise SystemExit(f"policy {p!r} is not in {args.episodes}: {names}")
+    args, rows = parse(__doc__.splitlines()[0])
+    names = list(dict.fromkeys(r["policy"] for r in rows))  # in the file's order
     policies = args.policies or [p for p in names if p not in (args.against, REFERENCE)
                                  and not p.startswith("best-fixed")]
     summary = summarize(rows)

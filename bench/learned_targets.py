@@ -79,6 +79,14 @@ def benchmark_case(case_id: str, dev: bool = False) -> Case:
     raise SystemExit(f"--case {case_id!r}: no such benchmark case")
 
 
+def load_setpoint_model(spec: str) -> learned.LearnedSlipPolicy:
+    """The saved slip-setpoint model `spec` (a one-line exit for any other policy)."""
+    pol = load_policy(spec)
+    if not isinstance(pol, learned.LearnedSlipPolicy):
+        raise SystemExit(f"{spec} is not a slip-setpoint model")
+    return pol
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("specs", nargs="+")
@@ -92,21 +100,17 @@ def main() -> None:
     print(header())
     if args.case:
         case = benchmark_case(args.case, args.dev)
-        print(f"{case.id}: {case.config} {case.env_kwargs}; mean target of axle 1 / axle 2 after {SKIP_S:g} s, "
-              f"stop distance (x: failed)")
+        print(f"{case.id}: {case.config} {case.env_kwargs}; mean target of axle 1 / axle 2 "
+              f"after {SKIP_S:g} s, stop distance (x: failed)")
         for spec in args.specs:
-            pol = load_policy(spec)
-            if not isinstance(pol, learned.LearnedSlipPolicy):
-                raise SystemExit(f"{spec} is not a slip-setpoint model")
+            pol = load_setpoint_model(spec)
             t, dist, ok = targets_on(pol, case.config, case.env_kwargs, case.seed)
             print(f"  {spec}: {t[0]:.3f} / {t[1]:.3f}  {dist:5.1f} m{'' if ok else ' x'}")
         return
     print(f"{args.mass:g} t, {args.slope:g} per mille, {args.speed:g} m/s; "
           f"mean target of axle 1 / axle 2 after {SKIP_S:g} s, stop distance (x: failed)")
     for spec in args.specs:
-        pol = load_policy(spec)
-        if not isinstance(pol, learned.LearnedSlipPolicy):
-            raise SystemExit(f"{spec} is not a slip-setpoint model")
+        pol = load_setpoint_model(spec)
         print(f"{spec}:")
         for rail in RAILS:
             cells = []
