@@ -19,6 +19,7 @@ from envs.config import DEFAULT_RANDOMIZATION, sample_config
 from envs.physics.params import RAIL_CONDITIONS
 from envs.scenarios import RAILS
 from train import benchmark as B
+from train.provenance import cpu_model
 
 REPO = Path(__file__).resolve().parents[1]
 AVAILABLE = [s for s in B.SUITES if B.missing_feature(s) is None]
@@ -249,6 +250,7 @@ def test_a_tiny_run_reports_what_its_episodes_say(tmp_path):
     assert {p.name for p in out.iterdir()} == {"results.md", "results.csv", "results.json",
                                                 "episodes.csv", "paired_stop.png"}
     assert json.loads((out / "results.json").read_text()) == report
+    assert report["meta"]["machine"]["cpu"] == cpu_model()  # where the figures were measured
     with open(out / "episodes.csv") as fh:
         eps = list(csv.DictReader(fh))
     assert len(eps) == len(suites) * 2 * 2 and len({e["case"] for e in eps}) == len(suites) * 2

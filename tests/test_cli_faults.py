@@ -10,6 +10,7 @@ import json
 import math
 import os
 import pickle
+import platform
 import shutil
 import signal
 import subprocess
@@ -20,6 +21,7 @@ from pathlib import Path
 
 import pytest
 
+from train.provenance import cpu_model
 from train.training import checkpoint_period
 
 REPO = Path(__file__).resolve().parents[1]
@@ -94,6 +96,13 @@ def test_meta_records_seed_steps_and_command(first_run):
     assert m["timesteps_done"] == 4096  # one PPO rollout: 16 envs x 256 steps
     assert "train" in m["command"] and "--timesteps 64" in m["command"]
     assert m["run_id"]
+    # where it ran: a fixed seed on another CPU or library version trains another model
+    import numpy
+    import torch
+    assert m["machine"]["cpu"] == cpu_model() and m["machine"]["cores"] == os.cpu_count()
+    assert m["machine"]["python"] == platform.python_version()
+    assert m["machine"]["versions"]["numpy"] == numpy.__version__
+    assert m["machine"]["versions"]["torch"] == torch.__version__
 
 
 def test_train_refuses_a_used_folder(first_run, tmp_path):
@@ -146,6 +155,7 @@ def test_resume_continues_the_run(first_run, tmp_path):
     assert m["timesteps_done"] == 8192 and m["timesteps"] == 8192
     assert m["seed"] == 0 and m["run_id"] == first_id
     assert m["resumed"][-1]["timesteps_done"] == 4096 and "--resume" in m["resumed"][-1]["command"]
+    assert m["resumed"][-1]["machine"]["python"] == platform.python_version()
     with open(out / "final_model_vecnormalize.pkl", "rb") as fh:
         count_after = pickle.load(fh).obs_rms.count
     assert count_after > 1.5 * count_before  # the statistics went on, not from scratch

@@ -43,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
                             check_suites, load, run_benchmark, summarize, to_markdown,
                             with_reference, write_reports)
     from .files import check_out_dir
+    from .provenance import machine
 
     cases = _count("--cases", args.cases)
     workers = _count("--workers", args.workers)
@@ -67,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
     summary = summarize(rows)
     meta = {"entropy": BENCHMARK_ENTROPY, "suites": suites, "cases": cases,
             "policies": list(dict.fromkeys(r["policy"] for r in rows)), "specs": specs,
-            "resamples": BOOTSTRAP_RESAMPLES, "bootstrap_seed": BOOTSTRAP_SEED}
+            "resamples": BOOTSTRAP_RESAMPLES, "bootstrap_seed": BOOTSTRAP_SEED,
+            "machine": machine()}
     paths = write_reports(summary, rows, meta, args.out)
     if args.json:
         print(json.dumps({"meta": meta, "results": summary}))

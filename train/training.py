@@ -52,6 +52,7 @@ from envs.registration import ENV_ID
 
 from .evaluation import make_env
 from .files import default_mode
+from .provenance import machine
 from .run_folder import (_EVAL_PARTIAL, _read_meta, latest_state,  # noqa: F401  (re-exported)
                          prepare_run_folder, resume_plan)
 
@@ -431,7 +432,7 @@ def _new_meta(algo: str, hp: Mapping[str, Any], controller: str, scenario: Any, 
             "observation": env_kwargs.get("observation", "full"), "controller": controller,
             **extra, "scenario": scenario, "seed": seed,
             "n_envs": int(n_envs or hp.get("n_envs", 8)),
-            "timesteps": total, "command": _command(), "created": _now()}
+            "timesteps": total, "command": _command(), "created": _now(), "machine": machine()}
 
 
 #: what a run's meta records of how it was trained that a resumed run keeps (the yaml may
@@ -466,7 +467,7 @@ def _resumed_meta(plan: Mapping[str, Any], out: Path) -> dict[str, Any]:
     meta["n_envs"], meta["timesteps"] = int(plan["n_envs"]), int(plan["total"])
     meta["resumed"] = [*plan["meta"].get("resumed", []), {
         "from": str(plan["path"].relative_to(out)), "timesteps_done": plan["done"],
-        "command": _command(), "at": _now()}]
+        "command": _command(), "at": _now(), "machine": machine()}]
     return meta
 
 
