@@ -39,9 +39,11 @@ def _mean_return(policy, episodes: int = 3) -> float:
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     out = tmp_path_factory.mktemp("ppo")
-    # 32k steps were a coin toss (returns 100, -153, -58 for seeds 0-2 against random's -176);
-    # at 64k all three seeds reach ~107
-    path = train("ppo", 65_536, EASY, seed=1, n_envs=8, out=out, eval_freq=16384,
+    # the run's floats differ between CPUs, so it needs margin. On the Intel VM 32k steps were
+    # a coin toss (returns 100, -153, -58 for seeds 0-2 against random's -176) and at 64k all
+    # three seeds reached ~107; on an AMD VM seed 1 still returned -156 at 64k (it learned at
+    # 80-96k). At 128k all three reach ~108 there, seed 0 from its 32k evaluation on
+    path = train("ppo", 131_072, EASY, seed=0, n_envs=8, out=out, eval_freq=16384,
                  progress_bar=False,
                  hyperparams={"n_steps": 256, "batch_size": 256, "learning_rate": 1e-3})
     return out, path
@@ -92,7 +94,7 @@ def test_checkpoints_and_logs(trained):
     assert list((out / "checkpoints").glob("model_*_steps.zip"))
     assert list((out / "tb").rglob("events.out.tfevents.*"))
     ev = np.load(out / "evaluations.npz")
-    assert ev["results"].shape == (4, 1)  # every 16384 steps, on the training scenario
+    assert ev["results"].shape == (8, 1)  # every 16384 steps, on the training scenario
 
 
 def test_hyperparameter_files():
