@@ -3,13 +3,13 @@ docs carries where and when it was measured."""
 
 from __future__ import annotations
 
-import os
 import platform
 from datetime import date
 
-from train.provenance import cpu_model
+from train.provenance import machine
 
 
 def header() -> str:
-    return (f"measured on {platform.node()}: {cpu_model()}, {os.cpu_count()} cores, "
-            f"Python {platform.python_version()}, {date.today().isoformat()}")
+    m = machine()  # what a model's meta and a benchmark's results.json record
+    return (f"measured on {platform.node()}: {m['cpu']}, {m['cores']} cores, "
+            f"Python {m['python']}, {date.today().isoformat()}")

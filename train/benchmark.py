@@ -505,6 +505,18 @@ def plot_paired(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], path: st
     return p
 
 
+def report_meta(suites: Sequence[str], cases: int, rows: Sequence[Mapping[str, Any]],
+                specs: Sequence[str]) -> dict[str, Any]:
+    """What a benchmark's results.json records of how it was run: the seed space, suites,
+    cases, policies (in the rows' order), specs, bootstrap settings and the machine."""
+    from .provenance import machine
+
+    return {"entropy": BENCHMARK_ENTROPY, "suites": list(suites), "cases": cases,
+            "policies": list(dict.fromkeys(r["policy"] for r in rows)), "specs": specs,
+            "resamples": BOOTSTRAP_RESAMPLES, "bootstrap_seed": BOOTSTRAP_SEED,
+            "machine": machine()}
+
+
 def write_reports(summary: Mapping[str, Any], rows: Sequence[Mapping[str, Any]],
                   meta: Mapping[str, Any], out: str | os.PathLike) -> dict[str, Path]:
     """results.md, results.csv, results.json, episodes.csv and paired_stop.png (atomic)."""

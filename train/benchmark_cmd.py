@@ -39,11 +39,9 @@ def _count(flag: str, text: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .benchmark import (BENCHMARK_ENTROPY, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED,
-                            check_suites, load, run_benchmark, summarize, to_markdown,
-                            with_reference, write_reports)
+    from .benchmark import (check_suites, load, report_meta, run_benchmark, summarize,
+                            to_markdown, with_reference, write_reports)
     from .files import check_out_dir
-    from .provenance import machine
 
     cases = _count("--cases", args.cases)
     workers = _count("--workers", args.workers)
@@ -66,10 +64,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.json and workers == 1:
             print(file=sys.stderr)
     summary = summarize(rows)
-    meta = {"entropy": BENCHMARK_ENTROPY, "suites": suites, "cases": cases,
-            "policies": list(dict.fromkeys(r["policy"] for r in rows)), "specs": specs,
-            "resamples": BOOTSTRAP_RESAMPLES, "bootstrap_seed": BOOTSTRAP_SEED,
-            "machine": machine()}
+    meta = report_meta(suites, cases, rows, specs)
     paths = write_reports(summary, rows, meta, args.out)
     if args.json:
         print(json.dumps({"meta": meta, "results": summary}))

@@ -116,10 +116,9 @@ def headline_table(summary: Mapping[str, Any], labels: list[str]) -> str:
 def run(args: argparse.Namespace) -> int:
     from agents.loading import parse_spec
 
-    from .benchmark import (BENCHMARK_ENTROPY, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, SUITES,
-                            run_benchmark, summarize, to_markdown, write_reports)
+    from .benchmark import (SUITES, report_meta, run_benchmark, summarize, to_markdown,
+                            write_reports)
     from .files import atomic_write, check_out_dir
-    from .provenance import machine
     from .training import prepare_run_folder, train
 
     if args.timesteps < 1 or args.cases < 1 or args.workers < 1:
@@ -167,10 +166,7 @@ def run(args: argparse.Namespace) -> int:
     summary = summarize(rows)
     learned = [this, *(parse_spec(o).label for o in others)]
     meta = {"command": "compare", "seed": args.seed, "model": model, "others": others,
-            "entropy": BENCHMARK_ENTROPY, "suites": list(SUITES), "cases": args.cases,
-            "policies": list(dict.fromkeys(r["policy"] for r in rows)), "specs": specs,
-            "resamples": BOOTSTRAP_RESAMPLES, "bootstrap_seed": BOOTSTRAP_SEED,
-            "machine": machine()}
+            **report_meta(SUITES, args.cases, rows, specs)}
     paths = write_reports(summary, rows, meta, out)
     spread = seed_spread(summary, learned)
     paths["seeds"] = atomic_write(out / "seeds.md", "# The learned controller over its seeds\n\n"
