@@ -133,14 +133,16 @@ def test_the_sensors_suite_draws_noise_and_a_bias_per_case():
 
 def test_a_suite_the_env_cannot_run_yet_is_a_clear_error(monkeypatch):
     """As before the env had `rail_sections` and `speed_sensor_bias`."""
-    monkeypatch.setattr(B, "DEFAULT_CONFIG", {k: v for k, v in B.DEFAULT_CONFIG.items()
+    from train.benchmark import cases as C
+
+    monkeypatch.setattr(C, "DEFAULT_CONFIG", {k: v for k, v in C.DEFAULT_CONFIG.items()
                                               if k != "rail_sections"})
 
     @dataclass
     class OldEnvConfig:
         sensor_noise: float = 0.0
 
-    monkeypatch.setattr(B, "EnvConfig", OldEnvConfig)
+    monkeypatch.setattr(C, "EnvConfig", OldEnvConfig)
     for suite, field in (("patch", "rail_sections"), ("sensors", "speed_sensor_bias")):
         with pytest.raises(ValueError, match=f"suite '{suite}' needs .*'{field}'.*--suites "
                                              "random adhesion no-device$"):

@@ -96,7 +96,7 @@ def user_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(folder)
     monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(folder))])
     monkeypatch.setattr(custom, "_INFO", {})
-    monkeypatch.setattr(B, "_POLICIES", {})
+    monkeypatch.setattr(B.running, "_POLICIES", {})
     yield folder
     for name in ("my_controller", "bad_controllers", "broken_import"):
         sys.modules.pop(name, None)
