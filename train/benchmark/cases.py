@@ -20,8 +20,8 @@ from envs.scenarios import DEFAULT_CONFIG, RAILS, make_scenario
 #: the entropy of the benchmark's seed space (training uses small seeds 0, 1, 2, ...)
 BENCHMARK_ENTROPY = 20261214
 #: the benchmark's version: what its cases, metrics and rules are. Results of different
-#: versions are not comparable, and the leaderboard refuses to rank them together.
-BENCHMARK_VERSION = 2
+#: versions are not comparable, and the leaderboard refuses to rank them together (results without one are version 1).
+BENCHMARK_VERSION = 1
 SUITES = ("random", "adhesion", "patch", "sensors", "no-device", "faults", "stress")
 #: the suites where no sensor fails (a supervisor's isolations there are false alarms)
 FAULT_FREE_SUITES = tuple(s for s in SUITES if s != "faults")
