@@ -1,5 +1,5 @@
 """The command line shared by the scripts that read a benchmark's ``episodes.csv``
-(bench/head_to_head.py, bench/issue_targets.py): policies, ``--episodes`` and ``--against``."""
+(bench/head_to_head.py, bench/target_misses.py): policies, ``--episodes`` and ``--against``."""
 
 from __future__ import annotations
 

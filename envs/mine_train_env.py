@@ -138,8 +138,8 @@ class MineTrainBrakingEnv(gym.Env):
     ====  =====================================  ==========
 
     ``observation="full"`` is privileged (research and bounds): no locomotive measures
-    slip, wheel load, creep force or mu0. ``observation="sensors"`` drops them, adds the
-    wheels' circumferential speeds, and adds Gaussian noise.
+    slip, wheel load, creep force or mu0. ``observation="sensors"`` drops them and adds the
+    wheels' circumferential speeds, read through the sensor model (:mod:`envs.sensors`).
 
     ## Rewards
     On stopping within 40 m with no wheel ever locked: ``stop_bonus`` (100) plus
@@ -171,10 +171,11 @@ class MineTrainBrakingEnv(gym.Env):
     rejected. See docs/env.md.
 
     ## Version History
-    * v1: the sensor model and sensor faults of the `sensors` observation, load transfer
-      between the axles, the torque's fast release, the implicit creep solve, lock-up at the
-      adhesion peak, a 5 ms physics step (docs/env.md).
-    * v0: initial version.
+    * v1 (minebrake 0.3.0): the sensor model and sensor faults of the `sensors` observation,
+      a 5 ms physics step (docs/env.md).
+    * v0 (minebrake 0.1.0 and 0.2.0): initial version; 0.2.0 added load transfer between the
+      axles, the torque's fast release, the implicit creep solve and lock-up at the adhesion
+      peak under the same id.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}

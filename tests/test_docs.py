@@ -216,3 +216,34 @@ def test_the_supervisor_doc_gives_each_settings_default():
     assert set(quoted) == set(SETTINGS)
     for name, value in quoted.items():
         assert float(value) == pytest.approx(SETTINGS[name][0]), name
+
+
+#: the reference docs: what the project is; history goes in docs/research-log.md (and the
+#: CHANGELOG), so neither is read here
+REFERENCE_DOCS = [REPO / "README.md",
+                  *sorted(p for p in (REPO / "docs").rglob("*.md") if p.name != "research-log.md")]
+#: the words of history and of the first person, and issue references ("issue 12", "#12")
+HISTORY_WORDS = [re.compile(p, flags) for p, flags in (
+    (r"\bround \d+", re.I), (r"\bformer(ly)?\b", re.I), (r"\bas before\b", re.I),
+    (r"\bv0\.\d\b", re.I), (r"\bours\b", re.I), (r"\bour\b", re.I), (r"\bwe\b", re.I),
+    (r"\bI\b", 0), (r"\bissues? \d+", re.I), (r"(?<![\w&])#\d+\b", 0))]
+
+
+@pytest.mark.parametrize("doc", REFERENCE_DOCS, ids=lambda p: str(p.relative_to(REPO)))
+def test_the_reference_docs_hold_no_history(doc):
+    """No "round N", "former", "as before", "v0.1", first person or issue number outside the
+    research log (a reference page says what is, in the present tense)."""
+    found = [f"{doc.name}:{n}: {m.group(0)!r} in {line.strip()[:80]!r}"
+             for n, line in enumerate(doc.read_text().splitlines(), 1)
+             for rx in HISTORY_WORDS for m in rx.finditer(line)]
+    assert not found, "\n".join(found)
+
+
+def test_the_history_check_catches_the_words_of_history():
+    lines = ["the former 2 ms step", "bit for bit as before", "(the v0.1 update)", "and so does ours",
+             "Our methodology", "we trained", "then I ran", "see issue 12", "fixed in #12",
+             "round 7's seeds"]
+    for line in lines:
+        assert any(rx.search(line) for rx in HISTORY_WORDS), line
+    for line in ["axle i = 1", "I_g phi''", "the 2 ms physics step", "seed 0", "a rounded value"]:
+        assert not any(rx.search(line) for rx in HISTORY_WORDS), line

@@ -390,21 +390,21 @@ def report(s1: dict[str, Any], s2: dict[str, Any], modes: Sequence[Fig5Mode],
     L += ["", "## Causes of the differences", "",
           "* **Pole friction.** The paper's methodology [8] counts only the adhesion gain of the device "
           "(extra wheel load N_F = 4 kN per wheel, +16 % braking force); its model, system (1), also has the "
-          "pole-shoe friction Z F_m of every lowered section, and so does ours: 4 sections x f_m F_pr = 4 x 4 kN "
+          "pole-shoe friction Z F_m of every lowered section, and so does minebrake's model: 4 sections x f_m F_pr = 4 x 4 kN "
           "= 16 kN, about as much as the four wheels' adhesion (4 x 4.45 kN). The full simulated device "
           "therefore more than doubles the allowable mass; switching the pole friction off (`best-fixed+load`) "
           "gives the paper's size of gain.",
           "* **Growth with slope.** Q = (B - m_l D_l) / D_c: the locomotive's own mass is subtracted, so the "
-          "same relative gain in B is a larger relative gain in Q where Q is small (steep slopes). Our "
-          "methodology reproduces the trend; the paper's steeper growth (16 -> 29 %) needs inputs it does not "
+          "same relative gain in B is a larger relative gain in Q where Q is small (steep slopes). The "
+          "methodology of `train/methodology.py` reproduces the trend; the paper's steeper growth (16 -> 29 %) needs inputs it does not "
           "state for Fig. 6 (v0, psi, w, preparation time): its implied base masses (138, 42, 24 t) fall faster "
-          "with slope than ours.",
+          "with slope than the methodology's.",
           f"* **Methodology vs simulation.** The simulated masses (best-fixed) are {_gap(fig6)} below the methodology's: "
           "the torque ramps up at 600 N m/s (about 2 s at 3 m/s = 6 m of the 40 m run at low braking force), "
           "the best constant torque stays just below the dynamic lock-up threshold (load transfer, creep), and "
           "the methodology's inertia factor 1.075 is absent from the model (its car string has no rotating "
           "masses).",
-          "* **Stage 2 braking path.** The paper stops in 30 m at about 4200 N per wheel; ours stops sooner "
+          "* **Stage 2 braking path.** The paper stops in 30 m at about 4200 N per wheel; the model stops sooner "
           "because of the pole friction (see above).", ""]
     return "\n".join(L)
 

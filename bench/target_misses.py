@@ -1,6 +1,6 @@
 """Which of the learned controller's targets each learned policy meets on a benchmark. Prints figures.
 
-    python bench/issue_targets.py [--episodes docs/results/episodes.csv] [--against slip] [POLICY ...]
+    python bench/target_misses.py [--episodes docs/results/episodes.csv] [--against slip] [POLICY ...]
 
 Reads the per-case rows a benchmark wrote (`minebrake compare --model default --out
 docs/results`, or `minebrake benchmark --out DIR`: ``episodes.csv``) and checks, for each
