@@ -1,5 +1,7 @@
 """The safety supervisor's fallback braking program: a constant torque that does not lock a
-wheel on the worst rail, chosen from the train's mass, the slope and the device.
+wheel on the worst rail, chosen from the train's mass, the slope and the device. The
+supervisor passes the mass, slope and device that the `sensors` observation reads at the
+episode's start (what the locomotive knows), never the scenario's true values.
 
 The program is the lock threshold of a constant-torque run (`agents.baselines.best_fixed_torque`)
 on the worst named rail (``WORST_RAIL``, the paper's dirty mine rail), the smallest over the

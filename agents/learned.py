@@ -341,9 +341,10 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
         if signals.supervised:
             from .supervisor import SupervisorCore
 
+            # configured as deployed: the env's control step and torque range, the sensors'
+            # datasheet, never an episode's drawn sensors
             self.supervisor = SupervisorCore()
             self.supervisor.configure(venv)
-            self._env_core = env_setting(venv, "core", None)
         # the batched env's core: the true peaks (peak_shaping), each running episode's
         # scenario and parameters (oracle_baseline)
         self._core_env = env_setting(venv, "core", None) if signals.any else None
@@ -413,19 +414,13 @@ class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
 
     def _read(self, obs: np.ndarray, starts: np.ndarray) -> np.ndarray:
         """The observations as the (randomized) sensors read them (new draws at starts), then
-        as the supervisor repairs them, configured for each new episode's sensors."""
+        as the supervisor repairs them."""
         if self.sensors is not None:
             self.sensors.redraw(starts)
             obs = self.sensors.apply(obs)
         if self.supervisor is None:
             return obs
-        sup = self.supervisor
-        sup.ensure(self.num_envs)
-        rows = getattr(self._env_core, "sensor_rows", None)
-        if rows is not None:
-            for b in np.flatnonzero(starts):
-                sup.configure(self.venv, rows[b], rows=[b])
-        return sup.repair(obs, starts)
+        return self.supervisor.repair(obs, starts)
 
     def reset(self) -> np.ndarray:
         if self.signals.oracle_baseline:  # every episode begins afresh
@@ -488,6 +483,7 @@ class LearnedSlipPolicy:
     """
 
     privileged = False
+    batched = True  #: predict takes a batch and keeps its history per row (train.batched)
     env_kwargs = dict(ENV_KWARGS)
 
     def __init__(self, sb3: Any, stack: int = STACK) -> None:

@@ -22,8 +22,13 @@ controller's torque after it answers, as a type-approved wheel-slide protection 
 * **A fallback braking mode.** When too few healthy channels remain (an axle without a
   healthy wheel, or neither the ground speed nor the accelerometer, or three channels
   isolated), it brakes with the fallback program (`agents.fallback`: the largest constant
-  torque that does not lock on the worst rail, for this mass, slope and device; magnet down).
+  torque that does not lock on the worst rail, for the mass, slope and device the first
+  observation of the episode reads; magnet down).
 * **Diagnostics**: which channel was isolated, when and why (:meth:`Supervisor.diagnostics`).
+
+It reads only the observation, and is configured with the env's control step and torque
+range, the drive's nominal dynamics and the sensors' datasheet values (:data:`DATASHEET`),
+never with a case's drawn sensor settings or the simulator's state.
 
 The checks run compiled over N trains (:func:`check` and :func:`guard`), one row a train.
 """
@@ -108,7 +113,8 @@ _IX = {name: i for i, name in enumerate(SETTINGS)}  # a setting's slot in a para
     "idle_slip", "reference_gain", "pull_down", "bias_rate", "glitch_decay", "glitch_limit",
     "accel_m_s2", "accel_samples", "torque_nm", "torque_share", "torque_samples", "floor_share",
     "timer_s", "timer_speed_m_s", "calibrate_below_nm"))
-# then what bind() reads off the env
+# then what bind() reads off the env (the control step, the torque range), the drive's nominal
+# dynamics and the sensors' datasheet (DATASHEET)
 (P_DT, P_MAXTQ, P_TAU, P_RISE, P_RELEASE, P_RMIN, P_LAT, P_RPERIOD, P_RNOISE, P_WNOISE,
  P_WJITTER) = range(len(SETTINGS), len(SETTINGS) + 11)
 P_FREEZE_ON = len(SETTINGS) + 11  # NSC flags: the channel has noise, so a frozen reading is news
@@ -492,21 +498,24 @@ def check_settings(settings: Mapping[str, float] | None) -> dict[str, float]:
     return out
 
 
-def sensor_parameters(sensors: Mapping[str, float] | None) -> np.ndarray:
-    """What the checks know of the sensors fitted (`envs.sensors.sensor_settings`; None: the
-    defaults), in the layout of a parameter row from P_RMIN on: the radar's minimum speed,
-    the latency, the radar's update period and noise, the wheels' noise and jitter, and
-    which channels are noisy (only a noisy channel can be caught frozen)."""
-    if sensors is None:
-        sensors = {k: p.default for k, p in SENSOR_PARAMETERS.items()}
-    noise = {"wheel": sensors["wheel_noise_m_s"] + sensors["wheel_jitter"],
-             "speed": sensors["radar_noise_m_s"], "decel": sensors["accel_noise_m_s2"],
-             "torque": sensors["torque_noise_nm"]}
+#: the sensors as the supervisor knows them: the datasheet value (the `default`) of each
+#: `envs.sensors.SENSOR_PARAMETERS` entry. A type-approved unit is configured once for the
+#: whole range of sensors it is fitted with, never with one case's draws.
+DATASHEET: dict[str, float] = {k: float(p.default) for k, p in SENSOR_PARAMETERS.items()}
+
+
+def sensor_parameters() -> np.ndarray:
+    """What the checks know of the sensors fitted (:data:`DATASHEET`), in the layout of a
+    parameter row from P_RMIN on: the radar's minimum speed, the latency, the radar's update
+    period and noise, the wheels' noise and jitter, and which channels are noisy (only a
+    noisy channel can be caught frozen)."""
+    d = DATASHEET
+    noise = {"wheel": d["wheel_noise_m_s"] + d["wheel_jitter"], "speed": d["radar_noise_m_s"],
+             "decel": d["accel_noise_m_s2"], "torque": d["torque_noise_nm"]}
     flags = [1.0 if noise["wheel" if c.startswith("wheel") else c.split("_")[0]] > 0.0 else 0.0
              for c in SENSOR_CHANNELS]
-    return np.array([float(sensors["radar_min_speed_m_s"]), float(sensors["latency_s"]),
-                     float(sensors["radar_period_s"]), float(sensors["radar_noise_m_s"]),
-                     float(sensors["wheel_noise_m_s"]), float(sensors["wheel_jitter"]), *flags])
+    return np.array([d["radar_min_speed_m_s"], d["latency_s"], d["radar_period_s"],
+                     d["radar_noise_m_s"], d["wheel_noise_m_s"], d["wheel_jitter"], *flags])
 
 
 class SupervisorCore:
@@ -514,19 +523,19 @@ class SupervisorCore:
     training loop of the learned controller runs it between the env and the policy
     (`agents.learned.SetpointVecEnv`), :class:`Supervisor` around a controller's predict.
 
-    ``repair(obs, starts)`` before the controller, ``protect(actions)`` after it; each row
-    has its parameters (the settings, the env's and its sensors', :meth:`configure`)."""
+    ``repair(obs, starts)`` before the controller, ``protect(actions)`` after it; every row
+    has the same parameters (the settings, the env's control step and torque range, the
+    sensors' datasheet, :meth:`configure`)."""
 
     def __init__(self, settings: Mapping[str, float] | None = None) -> None:
         self.settings = check_settings(settings)
         self.S = np.zeros((0, NS))
         self.configure(None)
 
-    def configure(self, env: Any, sensors: Mapping[str, float] | None = None,
-                  rows: Any = None) -> None:
-        """Take from `env` the control step, the torque range and the sensors fitted (or
-        `sensors`), for every train to come, or only for `rows` of the current ones (a
-        training loop whose episodes draw their sensors)."""
+    def configure(self, env: Any) -> None:
+        """Take from `env` (None: the env's defaults) the control step and the torque range,
+        for every train to come; the sensors are their datasheet's (:data:`DATASHEET`), never
+        the env's drawn settings."""
         from envs.physics.params import TrainParams
 
         from .baselines import env_setting
@@ -539,13 +548,9 @@ class SupervisorCore:
         p[P_TAU] = act.torque_lag_s
         p[P_RISE] = act.torque_rate_nm_s
         p[P_RELEASE] = act.torque_release_rate_nm_s
-        p[P_RMIN:] = sensor_parameters(sensors if sensors is not None
-                                       else env_setting(env, "sensor_settings", None))
-        if rows is None:
-            self.default = p
-            self.P = np.tile(p, (self.S.shape[0], 1))
-        else:
-            self.P[rows] = p
+        p[P_RMIN:] = sensor_parameters()
+        self.default = p
+        self.P = np.tile(p, (self.S.shape[0], 1))
 
     def ensure(self, n: int) -> bool:
         """Rows for `n` trains: True if they were (re)made (every train then starts afresh,
@@ -596,10 +601,13 @@ class SupervisorCore:
 
 class Supervisor:
     """The safety supervisor around `inner`, a controller of the `sensors` observation with
-    SB3's ``predict`` (see the module doc). ``predict`` takes one observation or a batch, as
-    the inner controller does; ``reset``, ``bind`` and ``env_kwargs`` pass through."""
+    SB3's ``predict`` (see the module doc). ``predict`` takes one observation (n_obs,) or a
+    batch (n, n_obs) and hands the inner controller the repaired observation in the same
+    shape, with ``episode_start`` as given, as it would get them bare; ``reset``, ``bind``
+    and ``env_kwargs`` pass through."""
 
     privileged = False
+    batched = property(lambda self: getattr(self.inner, "batched", False) is True)  #: as inner
 
     def __init__(self, inner: Any, name: str | None = None,
                  settings: Mapping[str, float] | None = None) -> None:
@@ -626,7 +634,8 @@ class Supervisor:
         return kw
 
     def bind(self, env: Any) -> "Supervisor":
-        """Bind the controller, and take the env's control step, torque range and sensors."""
+        """Bind the controller, and take the env's control step and torque range (the
+        sensors' settings are the datasheet's, :data:`DATASHEET`)."""
         if hasattr(self.inner, "bind"):
             self.inner.bind(env)
         self.core.configure(env)
@@ -651,10 +660,23 @@ class Supervisor:
         starts = (np.zeros(n, dtype=bool) if episode_start is None
                   else np.broadcast_to(np.asarray(episode_start, dtype=bool), (n,)).copy())
         fixed = self.core.repair(batch, starts)
-        inner_starts = starts if episode_start is not None else None
-        act, state = self.inner.predict(fixed, state=state, episode_start=inner_starts,
+        # the inner controller gets what it would get bare: one observation (n_obs,) for
+        # one, a batch for a batch, and episode_start as given
+        act, state = self.inner.predict(fixed[0] if single else fixed, state=state,
+                                        episode_start=episode_start,
                                         deterministic=deterministic)
-        guarded = self.core.protect(np.asarray(act))
+        act = np.asarray(act, dtype=np.float64)
+        want = "(2,) or (3,)" if single else f"({n}, 2) or ({n}, 3)"
+        if act.ndim != obs.ndim or act.shape[-1] not in (2, 3) or (not single
+                                                                   and act.shape[0] != n):
+            raise ValueError(f"{self.name}: the controller under the supervisor returned an "
+                             f"action of shape {act.shape} for an observation of shape "
+                             f"{obs.shape}; expected {want}")
+        if not np.all(np.isfinite(act)):
+            row = act if single else act[np.flatnonzero(~np.isfinite(act).all(axis=1))[0]]
+            raise ValueError(f"{self.name}: the controller under the supervisor returned a "
+                             f"non-finite action {row.tolist()!r}")
+        guarded = self.core.protect(act.reshape(n, -1))
         return (guarded[0] if single else guarded), state
 
     def diagnostics(self, row: int = 0) -> dict[str, Any]:

@@ -28,8 +28,8 @@ class Constant:
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         obs = np.asarray(obs)
-        act = np.tile(np.array([self.a, self.a, 1.0], np.float32), (obs.shape[0], 1))
-        return act, state
+        act = np.array([self.a, self.a, 1.0], np.float32)
+        return (act if obs.ndim == 1 else np.tile(act, (obs.shape[0], 1))), state
 
 
 def _stream(n: int = 60, seed: int = 0, v0: float = 3.0, decel: float = 0.4,
@@ -97,6 +97,12 @@ def _supervise(obs: np.ndarray, inner=None) -> tuple[SV.Supervisor, np.ndarray]:
     for j, o in enumerate(obs):
         a, _ = sup.predict(o, episode_start=np.array([j == 0]))
         acts.append(a)
+    return sup, np.array(acts)
+
+
+def _supervise_bound(sup: SV.Supervisor, obs: np.ndarray) -> tuple[SV.Supervisor, np.ndarray]:
+    """The actions of `sup` (already bound) on the stream `obs`."""
+    acts = [sup.predict(o, episode_start=np.array([j == 0]))[0] for j, o in enumerate(obs)]
     return sup, np.array(acts)
 
 
@@ -208,3 +214,104 @@ def test_specs_put_controllers_under_the_supervisor_or_take_them_out():
         load_policy("slip").predict(np.zeros(25, np.float32))
     with pytest.raises(ValueError, match="timer_s"):
         SV.Supervisor(Constant(), settings={"timer_s": -1.0})
+
+
+# ---------------------------------------------------------------------------
+# configured from the datasheet, never from a case's draws or the simulator
+# ---------------------------------------------------------------------------
+#: sensors drawn far from their datasheet values, as the benchmark's stress suite draws them
+STRESSED = {"radar_period_s": 0.2, "latency_s": 0.03, "radar_noise_m_s": 0.05,
+            "radar_min_speed_m_s": 0.3, "wheel_noise_m_s": 0.0, "wheel_jitter": 0.0,
+            "torque_noise_nm": 0.0, "accel_noise_m_s2": 0.0}
+
+
+def _sensors_env(scenario="paper-stage2", sensors=None, seed=0):
+    from train.evaluation import make_env
+
+    kw = {"observation": "sensors", "per_axle": True}
+    if sensors is not None:
+        kw["sensors"] = sensors
+    env = make_env(scenario, **kw)
+    obs, _ = env.reset(seed=seed)
+    return env, obs
+
+
+def test_the_supervisor_is_configured_from_the_datasheet_whatever_the_cases_sensors():
+    datasheet = SV.SupervisorCore().default
+    for sensors in (STRESSED, {"radar_period_s": 0.02, "latency_s": 0.0, "radar_noise_m_s": 0.0}):
+        env, obs = _sensors_env(sensors=sensors)
+        drawn = env.unwrapped.config.sensor_settings
+        assert all(drawn[k] == v for k, v in sensors.items())  # the env has these sensors
+        sup = load_policy("slip", env)
+        np.testing.assert_array_equal(sup.core.default, datasheet)
+        sup.predict(obs, episode_start=np.array([True]))
+        np.testing.assert_array_equal(sup.core.P, datasheet[None])
+        env.close()
+    d = {k: p.default for k, p in SENSOR_PARAMETERS.items()}
+    assert datasheet[SV.P_RPERIOD] == d["radar_period_s"]
+    assert datasheet[SV.P_LAT] == d["latency_s"]
+    assert datasheet[SV.P_RMIN] == d["radar_min_speed_m_s"]
+    assert datasheet[SV.P_RNOISE] == d["radar_noise_m_s"]
+    assert datasheet[SV.P_WNOISE] == d["wheel_noise_m_s"]
+    assert np.all(datasheet[SV.P_FREEZE_ON:] == 1.0)  # every channel of the datasheet is noisy
+
+
+def test_the_training_loops_supervisor_is_configured_from_the_datasheet():
+    """The learned controller's training loop, on an env that draws its sensors per episode:
+    every train's supervisor row is the datasheet's."""
+    from agents.learned import TrainingSignals
+    from train.vec_envs import make_vec
+
+    kw = {"observation": "sensors", "per_axle": True,
+          "sensor_randomization": {"radar_period_s": (0.1, 0.2), "latency_s": (0.0, 0.03)}}
+    venv = make_vec(2, None, 0, kw, "slip-setpoint", None, TrainingSignals(supervised=True))
+    try:
+        venv.reset()
+        for _ in range(3):
+            venv.step(np.zeros((2, 2), np.float32))
+        wrapper = venv
+        while not hasattr(wrapper, "supervisor"):
+            wrapper = wrapper.venv
+        np.testing.assert_array_equal(wrapper.supervisor.P,
+                                      np.tile(SV.SupervisorCore().default, (2, 1)))
+    finally:
+        venv.close()
+
+
+@pytest.mark.parametrize("spec", ["slip", "constant"])
+def test_the_supervised_actions_depend_on_the_observations_only(spec):
+    """Bound to two envs whose truth differs (mass, slope, rail, speed, sensors), the
+    supervised controller gives the same actions for the same observations."""
+    heavy = {"mass_t": 120.0, "slope_permille": 40.0, "rail": "wet", "speed_m_s": 4.0,
+             "device_available": True}
+    env_a, first = _sensors_env("paper-stage2", sensors=STRESSED, seed=3)
+    env_b, _ = _sensors_env(heavy, seed=4)
+    obs = [first]
+    for _ in range(39):
+        o, *_ = env_a.step(np.array([0.2, 0.2, 1.0], np.float32))
+        obs.append(o)
+    acts = []
+    for env in (env_a, env_b):
+        pol = load_policy("slip") if spec == "slip" else SV.Supervisor(Constant(300.0))
+        pol.bind(env)
+        pol.reset()
+        acts.append(np.array([pol.predict(o, episode_start=np.array([j == 0]))[0]
+                              for j, o in enumerate(obs)]))
+    env_a.close()
+    env_b.close()
+    np.testing.assert_array_equal(acts[0], acts[1])
+
+
+def test_the_fallback_program_is_chosen_from_the_observed_mass_and_slope():
+    """The fallback torque the timer restores follows the mass and slope the observation
+    reads (a locomotive's consist entry and route map), whatever env the supervisor is bound
+    to."""
+    readings, t = _stream(n=40, decel=0.05)
+    env, _ = _sensors_env({"mass_t": 150.0, "slope_permille": 5.0})  # another truth
+    for mass, slope in ((40.0, 10.0), (120.0, 35.0)):
+        sup = SV.Supervisor(Constant(0.0)).bind(env)
+        _, acts = _supervise_bound(sup, _observations(readings, t, mass_t=mass, slope=slope))
+        torque = (acts[-1, 0] + 1.0) * 0.5 * 2000.0
+        assert torque == pytest.approx(fallback_torque(mass, slope, True), rel=1e-5)
+    env.close()
+
