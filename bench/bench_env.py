@@ -1,4 +1,4 @@
-"""Env throughput: MineTrainBraking-v1 vs Pendulum-v1, and the native batched env (N = 64).
+"""Env throughput: MineTrainBraking-v2 vs Pendulum-v1, and the native batched env (N = 64).
 
 Run: ``.venv/bin/python bench/bench_env.py [--seconds 3] [--num-envs 64]``. Prints env
 steps per second (each step = 0.1 s of braking = 20 kernel steps of 5 ms, `Numerics.dt_s`), the ratio to
@@ -21,6 +21,7 @@ import numba
 import numpy as np
 
 import envs  # noqa: F401
+from envs.registration import ENV_ID
 
 
 
@@ -94,13 +95,13 @@ def main() -> None:
     ap.add_argument("--num-envs", type=int, default=64)
     args = ap.parse_args()
     a = np.array([0.0, 1.0], np.float32)  # 1000 N m per wheel, magnet lowered
-    ours_env = gym.make("MineTrainBraking-v1")
+    ours_env = gym.make(ENV_ID)
     pend_env = gym.make("Pendulum-v1")
-    venv = gym.make_vec("MineTrainBraking-v1", num_envs=args.num_envs)
+    venv = gym.make_vec(ENV_ID, num_envs=args.num_envs)
     from envs.sensors import IDEAL
 
-    sens_env = gym.make("MineTrainBraking-v1", observation="sensors")  # the sensor model
-    ideal_env = gym.make("MineTrainBraking-v1", observation="sensors", sensors=dict(IDEAL))
+    sens_env = gym.make(ENV_ID, observation="sensors")  # the sensor model
+    ideal_env = gym.make(ENV_ID, observation="sensors", sensors=dict(IDEAL))
     va = np.tile(a, (args.num_envs, 1))
     threads = numba.get_num_threads()
     rows = []
@@ -121,7 +122,7 @@ def main() -> None:
     n = args.num_envs
     print(f"cpus={os.cpu_count()} numba_threads={threads} layer={numba.threading_layer()} "
           f"rounds={args.rounds} x {args.seconds} s, medians")
-    print(f"MineTrainBraking-v1 (gym.make)          {ours:10.0f} steps/s")
+    print(f"{ENV_ID} (gym.make)          {ours:10.0f} steps/s")
     print(f"Pendulum-v1 (gym.make)                  {pend:10.0f} steps/s")
     print(f"ratio ours / Pendulum                   {r_pend:10.3f}   (target >= 0.4)")
     print(f"native batched N={n:<3d} aggregate         {batched:10.0f} steps/s")

@@ -1,4 +1,4 @@
-"""`EnvConfig`: every setting of MineTrainBraking-v1 in one frozen, validated dataclass.
+"""`EnvConfig`: every setting of MineTrainBraking-v2 in one frozen, validated dataclass.
 
 The single env, the batched env and the SB3 adapter take the same keyword arguments and
 build one `EnvConfig` from them; each field is checked once, here, with an error naming it.
@@ -14,6 +14,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .observation import obs_names
+from .physics.actuators import make_actuator_faults
 from .physics.params import TrainParams, check_number
 from .sensors import SENSOR_PARAMETERS, fault_randomization, make_faults, sensor_settings
 from .rules import MAX_TORQUE_NM
@@ -147,7 +148,7 @@ def _flag(name: str, value: Any) -> bool:
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """The settings of one MineTrainBraking-v1 env (all validated in ``__post_init__``).
+    """The settings of one MineTrainBraking-v2 env (all validated in ``__post_init__``).
 
     scenario: None (randomized over `randomize`, default DEFAULT_RANDOMIZATION), a name
     such as "paper-stage2" / "slope-20", a config dict or a Scenario. dt: control step, s,
@@ -159,9 +160,11 @@ class EnvConfig:
     noise of every sensor channel in scaled units (0.004: 0.02 m/s on the speeds, 8 N m on
     the torques; it sets the model's four white-noise parameters). speed_sensor_bias: the
     radar's fixed relative bias (+0.03 reads 3 % high). sensor_faults: a list of fault dicts
-    (envs.sensors.make_fault). sensor_randomization: parameter -> (lo, hi), drawn uniformly
-    per episode. fault_randomization: one random fault per episode
-    (envs.sensors.FAULT_RANDOMIZATION_DEFAULTS), off by default.
+    (envs.sensors.make_fault). actuator_faults: a list of fault dicts ``{"target": "axle_1" |
+    "axle_2" | "magnet", "kind", "start_s", ...}`` acting on the plant
+    (envs.physics.actuators.make_actuator_fault). sensor_randomization: parameter -> (lo, hi),
+    drawn uniformly per episode. fault_randomization: one random fault per episode, a sensor
+    or an actuator one (envs.sensors.FAULT_RANDOMIZATION_DEFAULTS), off by default.
     reward_weights: partial dict over DEFAULT_REWARD_WEIGHTS. max_torque_nm: torque of
     action +1, N m per wheel. randomize: field -> (lo, hi) or list. overshoot_margin_m /
     runaway_margin_m_s: episode-end margins past 40 m and above the initial speed.
@@ -178,6 +181,7 @@ class EnvConfig:
     speed_sensor_bias: float = 0.0
     sensors: Mapping[str, Any] | None = None
     sensor_faults: Any = None
+    actuator_faults: Any = None
     sensor_randomization: Mapping[str, Any] | None = None
     fault_randomization: Mapping[str, Any] | None = None
     reward_weights: Mapping[str, float] | None = None
@@ -232,6 +236,7 @@ class EnvConfig:
         put("sensor_noise", noise)
         channels = self.obs_names
         put("sensor_faults", make_faults(self.sensor_faults, channels))
+        put("actuator_faults", make_actuator_faults(self.actuator_faults))
         put("sensor_randomization", validate_sensor_randomization(
             self.sensor_randomization, self.sensor_settings, dt))
         put("fault_randomization", fault_randomization(self.fault_randomization, channels))

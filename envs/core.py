@@ -1,17 +1,19 @@
-"""The one braking state machine of MineTrainBraking-v1, for N trains.
+"""The one braking state machine of MineTrainBraking-v2, for N trains.
 
 `BrakingCore` holds N rows: the physics batch (:class:`envs.physics.batch.TrainBatch`),
 the episode rows, the observation, reward components and status. The single env is a
 core of one row; the batched env adds only autoreset. Data flows one way: scenario ->
-parameters -> batch -> measurements -> observation and reward (:func:`post_step`) ->
-info. The rules (40 m, lock-up, success) come from :mod:`envs.rules`.
+parameters -> batch (the actions through the actuator faults,
+:func:`envs.physics.actuators.apply_actuator_faults`) -> measurements -> observation and
+reward (:func:`post_step`) -> info. The rules (40 m, lock-up, success) come from
+:mod:`envs.rules`.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import replace as dc_replace
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numba as nb
 import numpy as np
@@ -20,6 +22,7 @@ from gymnasium import spaces
 from . import observation as O
 from . import sensors as SN
 from .config import REWARD_KEYS, EnvConfig, draw_sensor_settings, sample_config
+from .physics import actuators as AC
 from .physics.batch import TrainBatch
 from .physics.estimates import estimate_stop_distance
 from .physics.measure import MI
@@ -27,9 +30,10 @@ from .physics.params import TrainParams
 from .rules import BRAKING_PATH_LIMIT_M, is_locked, is_success
 from .scenarios import DEFAULT_CONFIG, Scenario, make_scenario, reject_controller_fields
 
-# constants array C of the compiled post-step
-(C_MARGIN, C_RUNAWAY, C_TSTEP, C_MAXTQ) = range(4)
-C_W = 4  # reward weights follow, in REWARD_KEYS order
+# constants array C of the compiled post-step (C_HONEST: 1 where the observation is `sensors`,
+# whose distance, slope and mass come from the sensor model)
+(C_MARGIN, C_RUNAWAY, C_TSTEP, C_MAXTQ, C_HONEST) = range(5)
+C_W = 5  # reward weights follow, in REWARD_KEYS order
 NC = C_W + len(REWARD_KEYS)
 # per-episode row array R
 (R_V0, R_TIME, R_X, R_V, R_LOCKED_EVER, R_MAXSLIP, R_DEVICE, R_SLOPE, R_MASS,
@@ -59,11 +63,13 @@ def post_step(meas, Mcmd, R, C, sel, sensing, SS, ST, SF, noise, noise_pos, t_ta
               obs, comp, status):
     """Observation, reward components and termination of the rows with `mask` set.
 
-    Reads only the named measurements `meas` of the batch. With `reset` it builds the
-    observation of freshly reset rows (no reward, no time). With `sensing` the sensor
-    channels read what the sensors read (:func:`envs.sensors.sense`, from each row's settings
-    SS, sensor state ST, faults SF and standard normal deviates: row b's are
-    noise[b, noise_pos[b]], and noise_pos[b] moves on), else the truth.
+    Reads only the named measurements `meas` of the batch and the commanded torques `Mcmd`
+    (the torque-rate penalty). With `reset` it builds the observation of freshly reset rows
+    (no reward, no time). With `sensing` the sensor channels read what the sensors read
+    (:func:`envs.sensors.sense`, from each row's settings SS, sensor state ST, faults SF and
+    standard normal deviates: row b's are noise[b, noise_pos[b]], and noise_pos[b] moves
+    on), else the truth; with `sensing` and C[C_HONEST] the distance is the odometer's, the
+    slope the route map's and the mass the consist entry's (envs.sensors).
     Observation entry j is channel sel[j], scaled and clipped to its bounds.
     Writes obs, comp, status, R (and ST, SF).
     """
@@ -172,6 +178,12 @@ def post_step(meas, Mcmd, R, C, sel, sensing, SS, ST, SF, noise, noise_pos, t_ta
             noise_pos[b] += 1  # the next observation reads the next set
             for c in range(SN.NSC):
                 ch[_SENSOR_CH[c]] = readings[c]
+            if C[C_HONEST] > 0.0:
+                odo = ST[b, SN.T_ODO]
+                ch[1] = odo
+                ch[2] = limit - odo
+                ch[4] = R[b, R_SLOPE] + SS[b, SN.S_SLOPE]
+                ch[23] = R[b, R_MASS] * SS[b, SN.S_MGAIN]
         for j in range(sel.shape[0]):
             c = sel[j]
             o = ch[c] / _SCALE[c]
@@ -179,11 +191,15 @@ def post_step(meas, Mcmd, R, C, sel, sensing, SS, ST, SF, noise, noise_pos, t_ta
 
 
 @nb.njit(cache=True)
-def map_actions(A, discrete, levels, per_axle, per_section, max_torque, device, mask, Mcmd, mag):
-    """Actions (rows of A) -> per-axle torque commands and per-section magnet commands.
+def map_actions(A, discrete, levels, per_axle, per_section, max_torque, device, mask, Mcmd, mag,
+                R, t_step, AF, M_ach, mag_ach):
+    """Actions (rows of A) -> per-axle torque commands and per-section magnet commands
+    (`Mcmd`, `mag`), and what the actuators achieve of them under each row's actuator faults
+    `AF` at the row's time (`M_ach`, `mag_ach`: the plant's inputs for the next `t_step` s).
 
     Rows without `mask` are skipped. Returns -1 if all is well, else the index of the
-    first bad row (NaN/inf, or a discrete entry that is not an integer in range).
+    first bad row (NaN/inf, or a discrete entry that is not an integer in range); then
+    nothing was written.
     """
     nt = 2 if per_axle else 1
     for b in range(A.shape[0]):
@@ -197,6 +213,9 @@ def map_actions(A, discrete, levels, per_axle, per_section, max_torque, device, 
                 hi = (levels - 1) if j < nt else 1
                 if a != math.floor(a) or a < 0 or a > hi:
                     return b
+    for b in range(A.shape[0]):
+        if not mask[b]:
+            continue
         for i in range(2):
             a = A[b, i if per_axle else 0]
             if discrete:
@@ -207,10 +226,15 @@ def map_actions(A, discrete, levels, per_axle, per_section, max_torque, device, 
             a = A[b, nt + (k if per_section else 0)]
             on = (a > 0.5) if discrete else (a > 0.0)
             mag[b, k] = 1.0 if (on and device[b]) else 0.0
+        AC.apply_actuator_faults(R[b, R_TIME], t_step, Mcmd[b], mag[b], AF[b], M_ach[b],
+                                 mag_ach[b])
     return -1
 
 
-_RESET_OPTION_KEYS = frozenset(DEFAULT_CONFIG) | {"scenario"}
+#: reset options that set the episode's sensors and faults instead of the env's (per row in a
+#: batch: BrakingCore.reset_rows takes one options dict per row)
+ENV_RESET_OPTIONS = frozenset({"sensors", "sensor_faults", "actuator_faults"})
+_RESET_OPTION_KEYS = frozenset(DEFAULT_CONFIG) | {"scenario"} | ENV_RESET_OPTIONS
 
 
 class Episodes:
@@ -230,7 +254,8 @@ class Episodes:
         options = {} if options is None else options
         if not isinstance(options, Mapping):
             raise TypeError(f"reset options must be a dict, got {options!r}")
-        overrides = {k: v for k, v in options.items() if k != "scenario"}
+        overrides = {k: v for k, v in options.items()
+                     if k != "scenario" and k not in ENV_RESET_OPTIONS}
         reject_controller_fields(overrides, "reset option")
         bad = set(options) - _RESET_OPTION_KEYS
         if bad:
@@ -284,8 +309,14 @@ def _fresh(value: Any) -> Any:
     return value
 
 
+def senses(cfg: EnvConfig) -> bool:
+    """Whether the sensor model runs for `cfg`: unless its sensors are ideal and none can fail."""
+    return not (SN.is_ideal(cfg.sensor_settings) and not cfg.sensor_faults
+                and cfg.sensor_randomization is None and cfg.fault_randomization is None)
+
+
 class BrakingCore:
-    """N trains of MineTrainBraking-v1: buffers, resets, steps and infos, written once."""
+    """N trains of MineTrainBraking-v2: buffers, resets, steps and infos, written once."""
 
     def __init__(self, cfg: EnvConfig, n: int) -> None:
         self.cfg = cfg
@@ -294,10 +325,7 @@ class BrakingCore:
         self.batch = TrainBatch(self.n)
         names = cfg.obs_names
         self.sel = O.selection(names)
-        # the sensor model runs unless the sensors are ideal and nothing can fail
-        self.sensing = not (SN.is_ideal(cfg.sensor_settings) and not cfg.sensor_faults
-                            and cfg.sensor_randomization is None
-                            and cfg.fault_randomization is None)
+        self.sensing = senses(cfg)
         self.observation_space = O.observation_space(names)
         nt, nm = (2 if cfg.per_axle else 1), (4 if cfg.per_section else 1)
         if cfg.discrete:
@@ -310,6 +338,7 @@ class BrakingCore:
         C[C_RUNAWAY] = cfg.runaway_margin_m_s
         C[C_TSTEP] = cfg.n_sub * cfg.h
         C[C_MAXTQ] = cfg.max_torque_nm
+        C[C_HONEST] = 1.0 if cfg.observation == "sensors" else 0.0
         for j, key in enumerate(REWARD_KEYS):
             C[C_W + j] = cfg.reward_weights[key]
         self.C = C
@@ -322,15 +351,24 @@ class BrakingCore:
         #: steps at a time (one generator call a block), and the set its next step reads
         self.noise = np.zeros((B, NOISE_BLOCK, SN.N_RANDOM))
         self.noise_pos = np.zeros(B, dtype=np.int64)
+        self._radius = self.episodes.params_base.loco.wheel_radius_m
         self.SS = np.zeros((B, SN.NSET))  # sensor settings and the episode's draws
+        for b in range(B):  # the configured settings, no draw, until a row's first reset
+            SN.pack_settings(cfg.sensor_settings, None, self._radius, self.SS[b])
         self.ST = np.zeros((B, SN.NSTATE))  # sensor state
-        self.SF = np.zeros((B, SN.MAX_FAULTS, SN.FSTRIDE))  # sensor faults
+        self.SF = np.zeros((B, SN.MAX_FAULT_ROWS, SN.FSTRIDE))  # sensor faults
         self.SF[:, :, SN.F_CH] = -1.0
         self.faults: list[tuple[SN.SensorFault, ...]] = [() for _ in range(B)]
+        #: the commanded torque per wheel of each axle and magnet command per section; the
+        #: batch's torque_cmd and magnet_cmd hold what the actuators achieve of them
+        self.cmd = np.zeros((B, 2))
+        self.mag = np.zeros((B, 4))
+        self.AF = np.zeros((B, AC.MAX_ACTUATOR_FAULTS, AC.ASTRIDE))  # actuator faults
+        self.AF[:, :, AC.A_TARGET] = -1.0
+        self.actuator_faults: list[tuple[AC.ActuatorFault, ...]] = [() for _ in range(B)]
         #: each row's sensor settings this episode (its draws of sensor_randomization): the
         #: specification a supervisor is configured with, not the episode's random errors
         self.sensor_rows: list[Any] = [cfg.sensor_settings] * B
-        self._radius = self.episodes.params_base.loco.wheel_radius_m
         self.device = np.ones(B, dtype=np.bool_)
         self.feasible = np.full(B, None, dtype=object)
         self.scenarios: list[Scenario | None] = [None] * B
@@ -341,10 +379,21 @@ class BrakingCore:
 
     # -- resets and steps ------------------------------------------------------------
     def reset_rows(self, rows: Any, rngs: list[np.random.Generator],
-                   options: Mapping[str, Any] | None) -> None:
-        """Start a new episode in each of `rows`, drawn from the matching generator."""
-        for b, rng in zip(rows, rngs):
-            sc, tp, packed = self.episodes.draw(rng, options)
+                   options: Mapping[str, Any] | Sequence[Mapping[str, Any] | None] | None
+                   ) -> None:
+        """Start a new episode in each of `rows`, drawn from the matching generator.
+
+        `options`: None, one dict for every row, or a list of one dict (or None) per row:
+        scenario fields or "scenario", and the episode's "sensors" (parameters over the
+        env's), "sensor_faults" and "actuator_faults" (lists that replace the env's).
+        """
+        rows = list(rows)
+        per_row = _row_options(options, len(rows))
+        own = [self._episode_settings(o) for o in per_row]
+        if not self.sensing and any(_needs_sensing(e) for e in own):
+            self._start_sensing(rows)
+        for b, rng, opts, eo in zip(rows, rngs, per_row, own):
+            sc, tp, packed = self.episodes.draw(rng, opts)
             self.batch.reset_row(b, packed, sc.speed_m_s)
             self.scenarios[b], self.params[b] = sc, tp
             self._sc_info[b] = info = _scenario_info(sc)
@@ -358,8 +407,9 @@ class BrakingCore:
             r[R_DEVICE] = 1.0 if sc.device_available else 0.0
             r[R_SLOPE] = sc.slope_permille
             r[R_MASS] = sc.mass_t
-            if self.sensing:
-                self._reset_sensors(b, rng)
+            self.cmd[b] = 0.0
+            self.mag[b] = 0.0
+            self._reset_faults(b, rng, eo)
         self._mutable = [k for k, arr in self._scen.items()
                          if any(isinstance(v, (dict, list)) for v in arr)]
         mask = np.zeros(self.n, dtype=np.bool_)
@@ -375,37 +425,100 @@ class BrakingCore:
         """
         cfg, bt = self.cfg, self.batch
         bad = map_actions(A, cfg.discrete, cfg.torque_levels, cfg.per_axle, cfg.per_section,
-                          cfg.max_torque_nm, self.device, active, bt.torque_cmd, bt.magnet_cmd)
+                          cfg.max_torque_nm, self.device, active, self.cmd, self.mag, self.R,
+                          self.C[C_TSTEP], self.AF, bt.torque_cmd, bt.magnet_cmd)
         if bad >= 0:
             return bad
         bt.advance(active, cfg.h, cfg.n_sub)
         self._post(active, reset=False)
         return -1
 
-    def _reset_sensors(self, b: int, rng: np.random.Generator) -> None:
-        """Row `b`'s sensors for a new episode: its settings (randomized if asked) with the
-        episode's draws, its faults (the configured ones, or a random one if asked)."""
+    def _episode_settings(self, options: Mapping[str, Any] | None) -> dict[str, Any]:
+        """The validated sensors and faults that reset `options` set for one episode."""
+        if not options:
+            return {}
+        if not isinstance(options, Mapping):
+            raise TypeError(f"reset options must be a dict, got {options!r}")
         cfg = self.cfg
-        settings = cfg.sensor_settings
-        if cfg.sensor_randomization is not None:
-            settings = draw_sensor_settings(rng, settings, cfg.sensor_randomization)
-        SN.pack_settings(settings, rng, self._radius, self.SS[b])
-        faults = cfg.sensor_faults
-        if cfg.fault_randomization is not None:
-            drawn = SN.draw_fault(rng, cfg.fault_randomization, cfg.obs_names)
-            faults = faults + ((drawn,) if drawn is not None else ())
-        self.faults[b] = faults[:SN.MAX_FAULTS]
-        self.sensor_rows[b] = settings
-        SN.pack_faults(self.faults[b], settings, self.SF[b])
-        self.ST[b] = 0.0
+        out: dict[str, Any] = {}
+        if "sensors" in options:
+            given = options["sensors"]
+            if not isinstance(given, Mapping):
+                raise TypeError(f"reset option 'sensors' must be a dict of sensor parameters, "
+                                f"got {given!r}")
+            for k in given:
+                if k not in SN.SENSOR_PARAMETERS:
+                    raise ValueError(f"unknown sensor parameter {k!r} in reset option "
+                                     f"'sensors'; known: {list(SN.SENSOR_PARAMETER_NAMES)}")
+            out["sensors"] = SN.sensor_settings({**cfg.sensor_settings, **given},
+                                                control_step_s=cfg.dt)
+        if "sensor_faults" in options:
+            out["sensor_faults"] = SN.make_faults(options["sensor_faults"], cfg.obs_names)
+        if "actuator_faults" in options:
+            out["actuator_faults"] = AC.make_actuator_faults(options["actuator_faults"])
+        return out
+
+    def _start_sensing(self, rows: list[int]) -> None:
+        """Turn the sensor model on (a reset option asked for sensors or sensor faults): the
+        other rows keep their ideal sensors, their odometers starting from the truth."""
+        self.sensing = True
+        for b in range(self.n):
+            if b not in rows:
+                self.ST[b, SN.T_ODO] = self.R[b, R_X]
+                self.ST[b, SN.T_ODOV] = self.R[b, R_V]
+
+    def _reset_faults(self, b: int, rng: np.random.Generator, own: Mapping[str, Any]) -> None:
+        """Row `b`'s sensors and faults for a new episode: its settings (the episode's own or
+        the env's, randomized if asked) with the episode's draws, its sensor and actuator
+        faults (the episode's own or the env's, and a random one if asked)."""
+        cfg = self.cfg
+        faults = own.get("sensor_faults", cfg.sensor_faults)
+        afaults = own.get("actuator_faults", cfg.actuator_faults)
+        if self.sensing:
+            settings = own.get("sensors", cfg.sensor_settings)
+            if cfg.sensor_randomization is not None:
+                settings = draw_sensor_settings(rng, settings, cfg.sensor_randomization)
+            SN.pack_settings(settings, rng, self._radius, self.SS[b])
+            if cfg.fault_randomization is not None:
+                drawn = SN.draw_fault(rng, cfg.fault_randomization, cfg.obs_names)
+                if isinstance(drawn, AC.ActuatorFault):
+                    afaults = afaults + (drawn,)
+                    if len(afaults) > AC.MAX_ACTUATOR_FAULTS:
+                        raise ValueError(f"no room for the random fault {drawn.as_dict()}: at "
+                                         f"most {AC.MAX_ACTUATOR_FAULTS} actuator faults")
+                elif drawn is not None:
+                    faults = faults + (drawn,)
+                    if len(faults) > SN.MAX_FAULTS or \
+                            sum(len(f.channels) for f in faults) > SN.MAX_FAULT_ROWS:
+                        raise ValueError(f"no room for the random fault {drawn.as_dict()}: at "
+                                         f"most {SN.MAX_FAULTS} sensor faults on "
+                                         f"{SN.MAX_FAULT_ROWS} channels")
+            self.faults[b] = faults
+            self.sensor_rows[b] = settings
+            SN.pack_faults(faults, settings, self.SF[b])
+            self.ST[b] = 0.0
+        self.actuator_faults[b] = afaults
+        AC.pack_actuator_faults(self.actuator_faults[b], self.AF[b])
 
     def active_faults(self, b: int) -> list[dict[str, Any]]:
-        """The faults of row `b` that have begun (ground truth, for scoring): fresh dicts."""
-        on = self.SF[b, :, SN.F_ON]
-        return [f.as_dict() for j, f in enumerate(self.faults[b]) if on[j] > 0.0]
+        """The sensor faults of row `b` that have begun (ground truth, for scoring): fresh
+        dicts."""
+        if not self.faults[b]:
+            return []
+        rows = self.SF[b]
+        begun = {int(r[SN.F_SRC]) for r in rows if r[SN.F_ON] > 0.0}
+        return [f.as_dict() for j, f in enumerate(self.faults[b]) if j in begun]
+
+    def active_actuator_faults(self, b: int) -> list[dict[str, Any]]:
+        """The actuator faults of row `b` that have begun by its time now (ground truth):
+        fresh dicts."""
+        if not self.actuator_faults[b]:
+            return []
+        t = self.R[b, R_TIME]
+        return [f.as_dict() for f in self.actuator_faults[b] if t >= f.start_s - 1e-9]
 
     def _post(self, mask: np.ndarray, reset: bool) -> None:
-        post_step(self.batch.meas, self.batch.torque_cmd, self.R, self.C, self.sel,
+        post_step(self.batch.meas, self.cmd, self.R, self.C, self.sel,
                   self.sensing, self.SS, self.ST, self.SF, self.noise, self.noise_pos,
                   self.batch.t_taken,
                   mask, reset, self.obs, self.comp, self.status)
@@ -468,6 +581,7 @@ class BrakingCore:
             "feasible_estimate": self.feasible[b],
             "scenario": {k: _fresh(v) for k, v in self._sc_info[b].items()},
             "sensor_faults": self.active_faults(b),
+            "actuator_faults": self.active_actuator_faults(b),
         }
 
     def infos(self, mask: np.ndarray | None = None) -> dict[str, Any]:
@@ -494,15 +608,16 @@ class BrakingCore:
             "reward_components": {k: self.comp[:, j].copy() for j, k in enumerate(REWARD_KEYS)},
             "feasible_estimate": self.feasible.copy(),
             "scenario": self._scenario_arrays(),
-            "sensor_faults": self._fault_arrays(),
+            "sensor_faults": self._fault_arrays(self.active_faults),
+            "actuator_faults": self._fault_arrays(self.active_actuator_faults),
         }
         return _masked(values, rows)
 
-    def _fault_arrays(self) -> np.ndarray:
-        """Each row's active faults (a fresh list per row), as an object array."""
+    def _fault_arrays(self, active: Any) -> np.ndarray:
+        """Each row's active faults of `active` (a fresh list per row), as an object array."""
         out = np.empty(self.n, dtype=object)
         for b in range(self.n):
-            out[b] = self.active_faults(b)
+            out[b] = active(b)
         return out
 
     def _scenario_arrays(self) -> dict[str, np.ndarray]:
@@ -521,6 +636,24 @@ class BrakingCore:
             for b in range(self.n):
                 arr[b] = _fresh(arr[b])
         return out
+
+
+def _row_options(options: Any, n: int) -> list[Mapping[str, Any] | None]:
+    """Reset options as one entry per row: one dict (or None) for all, or a list of n."""
+    if options is None or isinstance(options, Mapping):
+        return [options] * n
+    if isinstance(options, (list, tuple)):
+        if len(options) != n:
+            raise ValueError(f"per-row reset options must have one entry per row reset "
+                             f"({n}), got {len(options)}")
+        return list(options)
+    raise TypeError(f"reset options must be a dict, got {options!r}")
+
+
+def _needs_sensing(own: Mapping[str, Any]) -> bool:
+    """Whether an episode's own settings need the sensor model (not ideal, or a fault)."""
+    return bool(own.get("sensor_faults")) or ("sensors" in own and
+                                              not SN.is_ideal(own["sensors"]))
 
 
 def _masked(values: Mapping[str, Any], rows: np.ndarray) -> dict[str, Any]:

@@ -1,4 +1,4 @@
-"""MineTrainBraking-v1: braking a mine train with torque and a magnetic rail device.
+"""MineTrainBraking-v2: braking a mine train with torque and a magnetic rail device.
 
 The agent commands, every control step (``dt`` = 0.1 s), the braking torque per wheel
 and whether the magnetic rail device is lowered; the 33-equation model of
@@ -139,7 +139,11 @@ class MineTrainBrakingEnv(gym.Env):
 
     ``observation="full"`` is privileged (research and bounds): no locomotive measures
     slip, wheel load, creep force or mu0. ``observation="sensors"`` drops them and adds the
-    wheels' circumferential speeds, read through the sensor model (:mod:`envs.sensors`).
+    wheels' circumferential speeds, read through the sensor model (:mod:`envs.sensors`); its
+    distance is the odometer's, its slope the route map's and its mass the consist entry's,
+    each with its error. ``actuator_faults`` make the brake drives or the magnet device fail
+    on the plant (:mod:`envs.physics.actuators`); ``info["sensor_faults"]`` and
+    ``info["actuator_faults"]`` give the faults that have begun.
 
     ## Rewards
     On stopping within 40 m with no wheel ever locked: ``stop_bonus`` (100) plus
@@ -171,6 +175,11 @@ class MineTrainBrakingEnv(gym.Env):
     rejected. See docs/env.md.
 
     ## Version History
+    * v2: the `sensors` observation's distance and distance left from odometry (the
+      ground-speed reading integrated, the wheels bridging it), its slope from the route map
+      and its mass from the consist entry, each with a per-episode error; actuator faults on
+      the plant (`actuator_faults`), the torque feedback reading the torque the wheels get;
+      sensor faults of kind `scale` and on groups of channels (a common cause).
     * v1 (minebrake 0.3.0): the sensor model and sensor faults of the `sensors` observation,
       a 5 ms physics step (docs/env.md).
     * v0 (minebrake 0.1.0 and 0.2.0): initial version; 0.2.0 added load transfer between the

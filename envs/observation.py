@@ -1,10 +1,12 @@
-"""Observation channels of MineTrainBraking-v1: names, scales, bounds, noise, modes.
+"""Observation channels of MineTrainBraking-v2: names, scales, bounds, noise, modes.
 
 Every observable quantity is a *channel*; an observation mode selects channels. Each
 channel is a named measurement of :mod:`envs.physics.measure` or a quantity derived from
 it and the episode (distance left, deceleration, slope, time, ...). ``full`` is the
 privileged research mode (it reads the true slip, creep force, wheel load and the rail's
-mu0, which no locomotive measures); ``sensors`` keeps what a locomotive measures.
+mu0, which no locomotive measures); ``sensors`` keeps what a locomotive measures, read
+through the sensor model of :mod:`envs.sensors` (the distance from odometry, the slope from
+the route map, the mass from the consist entry, each with its error).
 """
 
 from __future__ import annotations
@@ -40,10 +42,10 @@ OBSERVATION_MODES: dict[str, tuple[str, ...]] = {"full": OBS_NAMES, "sensors": S
 #: obs = physical value / scale; physical units in docs/env.md
 OBS_SCALE: dict[str, float] = {
     "speed": 5.0,  # body speed, m/s
-    "distance": 40.0,  # braking path so far, m
+    "distance": 40.0,  # braking path so far, m (sensors: the odometer's)
     "distance_left": 40.0,  # 40 m - distance, m (negative past the limit)
     "decel": 1.0,  # mean deceleration over the last control step, m/s^2 (> 0 slowing)
-    "slope": 50.0,  # downhill gradient, per mille
+    "slope": 50.0,  # downhill gradient, per mille (sensors: the route map's)
     **{f"slip_{w}": 0.1 for w in WHEELS},  # relative slip (v - omega r) / v, 1
     **{f"load_{w}": 25000.0 for w in WHEELS},  # normal rail reaction, N
     **{f"force_{w}": 5000.0 for w in WHEELS},  # braking (creep) force, N
@@ -52,7 +54,7 @@ OBS_SCALE: dict[str, float] = {
     "magnet_on_rail": 1.0,  # share of the 4 sections on the rail and acting
     "time": 60.0,  # time since the start of braking, s
     "device_available": 1.0,  # 1 if the magnetic rail device is fitted
-    "mass": 100.0,  # trailing car mass, t
+    "mass": 100.0,  # trailing car mass, t (sensors: the consist entry's)
     "adhesion": 0.5,  # mu0, the rail's peak friction coefficient
     **{f"wheel_speed_{w}": 5.0 for w in WHEELS},  # peripheral wheel speed omega r, m/s
 }

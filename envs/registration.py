@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
-ENV_ID = "MineTrainBraking-v1"
+#: the one id of the env; its earlier versions are refused with Gymnasium's DeprecatedEnv
+ENV_ID = "MineTrainBraking-v2"
 MAX_EPISODE_STEPS = 600  # 60 s at the default control step of 0.1 s
 
 
 def register_envs() -> None:
-    """Register MineTrainBraking-v1 (idempotent)."""
+    """Register ENV_ID (idempotent). Only the latest version is registered, so that
+    ``gym.make("MineTrainBraking-v1")`` raises ``gymnasium.error.DeprecatedEnv`` naming it."""
     if ENV_ID in registry:
         return
     register(

@@ -1,4 +1,4 @@
-"""Headless rendering of MineTrainBraking-v1 (matplotlib Agg): a side view and two traces."""
+"""Headless rendering of MineTrainBraking-v2 (matplotlib Agg): a side view and two traces."""
 
 from __future__ import annotations
 

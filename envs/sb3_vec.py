@@ -1,7 +1,7 @@
 """Serve the native batched env to Stable-Baselines3 as a `VecEnv`.
 
 `MineTrainBrakingSB3VecEnv(num_envs, **env_kwargs)` behaves like SB3's `DummyVecEnv` over
-N ``gym.make("MineTrainBraking-v1", **env_kwargs)`` copies (same seeds -> same numbers),
+N ``gym.make("MineTrainBraking-v2", **env_kwargs)`` copies (same seeds -> same numbers),
 but steps all trains in one compiled call: on ``done`` it resets that train at once and
 puts the last observation in ``info["terminal_observation"]`` and
 ``info["TimeLimit.truncated"] = truncated and not terminated``, as SB3 expects.

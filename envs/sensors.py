@@ -1,5 +1,6 @@
 """The locomotive's sensors: what the `sensors` observation reads, with the errors real sensors
-have and the faults they suffer. A fault acts on the reading only; the plant is untouched.
+have and the faults they suffer. A sensor fault acts on the reading only; the plant is
+untouched (actuator faults, which act on the plant, are in :mod:`envs.physics.actuators`).
 
 The sensor channels (each an entry of the `sensors` observation, in physical units):
 
@@ -17,21 +18,40 @@ wheel_speed_11..22  a phonic wheel per wheel (``wheel_teeth`` teeth), its speed 
 speed               a Doppler ground-speed radar: updated every ``radar_period_s`` (phase drawn
                     per episode) with the body speed at the update times (1 + bias) plus noise;
                     it reads 0 below ``radar_min_speed_m_s`` and on a random dropout.
-decel               an accelerometer, the slope's gravity compensated: the mean deceleration over
-                    the last control step plus a bias (drawn per episode) and noise.
-torque_1, torque_2  the drives' torque feedback: the actual torque per wheel plus noise.
+decel               an accelerometer, its gravity compensated with the route map's slope: the
+                    mean deceleration over the last control step plus a bias (drawn per
+                    episode), minus g e / 1000 of the map's slope error e (per mille), plus
+                    noise.
+torque_1, torque_2  the drives' torque feedback: the torque the wheels get plus noise (an
+                    actuator fault shows in it).
 ==================  ==========================================================================
+
+Three more entries of the `sensors` observation are derived, not read from the simulator:
+
+* ``distance`` (and ``distance_left``, 40 m less it): odometry, the trapezoid integral over the
+  control steps of the ground-speed reading as it reaches the observation (its bias, noise,
+  dropouts and faults); where the reading is below ``radar_min_speed_m_s`` (a dropout, a dead
+  radar, near standstill) the fastest wheel-speed reading bridges it (under braking the wheels
+  turn slower than the train, so the fastest is the closest).
+* ``slope``: the route map's gradient, the true one plus one error e drawn U(-s, s) per episode
+  (``slope_error_permille``). The same e enters the accelerometer's gravity compensation, so
+  decel + g slope / 1000 (the specific force the accelerometer measures) carries no slope error.
+* ``mass``: the consist entry, the true trailing mass times (1 + e), e drawn U(-m, m) per episode
+  (``mass_error``).
 
 Every sensor reads what was ``latency_s`` ago (at most one control step): the wheels' M/T
 window ends then, the radar's update is at least that old, the accelerometer and the torque
-feedback read the signal then (linear between the samples). Then the faults act (``sensor_faults``): dead (reads 0), stuck (frozen at its last
-value), drift (a growing offset), intermittent (spikes or dropouts) and noisy (many times the
-channel's normal noise).
+feedback read the signal then (linear between the samples). Then the faults act
+(``sensor_faults``, :data:`FAULT_KINDS`): dead (reads 0), stuck (frozen at its last value),
+drift (a growing offset), intermittent (spikes or dropouts), noisy (many times the channel's
+normal noise) and scale (the reading times k). A fault may act on a group of channels at once
+(a common cause: :data:`CHANNEL_GROUPS`, or a list of channels); the group's channels share its
+random draws.
 
 Only this module and the compiled post-step (`envs.core`) know the packed layout of the
 settings (`pack_settings`), the per-row sensor state and the faults (`pack_faults`).
 Parameters, units, defaults, typical ranges and sources: :data:`SENSOR_PARAMETERS`,
-docs/parameters.md.
+:data:`FAULT_PARAMETERS`, docs/parameters.md.
 """
 
 from __future__ import annotations
@@ -43,7 +63,10 @@ from typing import Any, Mapping, Sequence
 import numba as nb
 import numpy as np
 
+from .physics.actuators import (ACTUATOR_FAULT_KINDS, ACTUATOR_KIND_NAMES, ACTUATOR_TARGETS,
+                                ActuatorFault, make_actuator_fault, targets_of)
 from .physics.measure import WHEELS
+from .physics.params import G0
 
 #: the sensor channels, in the order of the packed arrays (a subset of envs.observation.CHANNELS)
 SENSOR_CHANNELS: tuple[str, ...] = (tuple(f"wheel_speed_{w}" for w in WHEELS)
@@ -54,11 +77,21 @@ SC_WHEEL, SC_RADAR, SC_ACCEL, SC_TORQUE = 0, 4, 5, 6
 #: the physical unit of each channel (a fault's drift rate is in this unit per second)
 CHANNEL_UNITS = {**{c: "m/s" for c in SENSOR_CHANNELS[:5]}, "decel": "m/s^2",
                  "torque_1": "N m", "torque_2": "N m"}
-FAULT_KINDS: tuple[str, ...] = ("dead", "stuck", "drift", "intermittent", "noisy")
+#: the speed channels (the `scale` fault acts on these only)
+SPEED_CHANNELS: tuple[str, ...] = SENSOR_CHANNELS[:5]
+#: named groups of channels that fail together (a common cause): one place defines them
+CHANNEL_GROUPS: dict[str, tuple[str, ...]] = {
+    "axle_1_wheels": ("wheel_speed_11", "wheel_speed_12"),  # one cable, one connector
+    "axle_2_wheels": ("wheel_speed_21", "wheel_speed_22"),
+    "speed+decel": ("speed", "decel"),  # the ground-speed sensor and the accelerometer of one unit
+}
+FAULT_KINDS: tuple[str, ...] = ("dead", "stuck", "drift", "intermittent", "noisy", "scale")
 FK: dict[str, int] = {k: i for i, k in enumerate(FAULT_KINDS)}
 INTERMITTENT_MODES = ("spikes", "dropouts")
-#: faults per env at most (the packed fault array's rows)
+#: faults per env at most, each on one channel or a group
 MAX_FAULTS = 4
+#: faulted channels per env at most (the packed fault array's rows: a group takes one each)
+MAX_FAULT_ROWS = 8
 
 
 @dataclass(frozen=True)
@@ -131,8 +164,9 @@ SENSOR_PARAMETERS: dict[str, SensorParameter] = {
         "white noise of the deceleration reading"),
     "accel_bias_m_s2": SensorParameter(
         "m/s^2", 0.02, (0.0, 0.05), "hi", (0.0, 0.5),
-        "[A] accelerometer offset and the error of the slope's gravity compensation (1 per "
-        "mille of slope is 0.01 m/s^2), drawn U(-b, b) per episode",
+        "[A] the accelerometer's own offset and its mounting tilt (1 mrad is 0.01 m/s^2), "
+        "drawn U(-b, b) per episode; the route map's slope error adds to it through the "
+        "gravity compensation (slope_error_permille: 1 per mille is 0.0098 m/s^2)",
         "per-episode bias bound of the deceleration reading"),
     "torque_noise_nm": SensorParameter(
         "N m", 8.0, (0.0, 20.0), "hi", (0.0, 500.0),
@@ -142,6 +176,17 @@ SENSOR_PARAMETERS: dict[str, SensorParameter] = {
         "s", 0.01, (0.0, 0.03), "hi", (0.0, 1.0),
         "[A] sampling, filtering and bus delay of the sensor readings; at most the control "
         "step", "delay of every sensor reading"),
+    "slope_error_permille": SensorParameter(
+        "per mille", 1.0, (0.0, 3.0), "hi", (0.0, 20.0),
+        "[A] engineering assumption: a route map gives each surveyed section's mean "
+        "gradient; under the train the gradient differs by a few tenths to a few per mille. "
+        "Drawn U(-e, e) per episode, it feeds the slope reading and the accelerometer's "
+        "gravity compensation", "per-episode error bound of the route map's slope"),
+    "mass_error": SensorParameter(
+        "1", 0.02, (0.0, 0.05), "hi", (0.0, 0.5),
+        "[A] engineering assumption: the consist entry gives the trailing mass from the cars "
+        "and their nominal load (or a weighbridge); loads vary by a few per cent. Drawn "
+        "U(-e, e) per episode", "per-episode relative error bound of the consist's mass"),
 }
 SENSOR_PARAMETER_NAMES = tuple(SENSOR_PARAMETERS)
 #: the settings of ideal sensors (the privileged `full` observation's): no error at all
@@ -149,7 +194,9 @@ IDEAL: dict[str, float] = {
     "wheel_teeth": 0.0, "radar_period_s": 0.0, "wheel_jitter": 0.0, "wheel_noise_m_s": 0.0, "wheel_diameter_error": 0.0,
     "radar_noise_m_s": 0.0, "radar_bias": 0.0, "radar_bias_spread": 0.0,
     "radar_min_speed_m_s": 0.0, "radar_dropout": 0.0, "accel_noise_m_s2": 0.0,
-    "accel_bias_m_s2": 0.0, "torque_noise_nm": 0.0, "latency_s": 0.0}
+    "accel_bias_m_s2": 0.0, "torque_noise_nm": 0.0, "latency_s": 0.0,
+    "slope_error_permille": 0.0, "mass_error": 0.0}
+
 #: the white-noise settings that the legacy `sensor_noise` (scaled units) sets: name -> the
 #: channel scale it multiplies (envs.observation.OBS_SCALE)
 NOISE_FROM_SENSOR_NOISE = {"wheel_noise_m_s": 5.0, "radar_noise_m_s": 5.0,
@@ -225,55 +272,169 @@ def is_ideal(settings: Mapping[str, float]) -> bool:
     return all(settings[k] == v for k, v in IDEAL.items())
 
 
+
+
 # ---------------------------------------------------------------------------
 # faults
 # ---------------------------------------------------------------------------
-#: each fault kind's parameters: name -> (default per channel unit, accepted range); a
-#: parameter given as None takes the default
-_SPEED = {"m/s": 1.0, "m/s^2": 1.0, "N m": 400.0}
-FAULT_PARAMETERS: dict[str, dict[str, tuple[Any, tuple[float, float]]]] = {
+@dataclass(frozen=True)
+class FaultParameter:
+    """One parameter of a sensor fault kind: `default` and `typical` (the range a type test
+    sweeps) are numbers, or, for a parameter in the channel's unit, dicts unit -> value or
+    range; `valid` is the accepted range (a mode parameter lists its choices)."""
+
+    default: Any
+    typical: Any
+    valid: Any
+    meaning: str
+
+
+_ALL_UNITS = ("m/s", "m/s^2", "N m")
+
+
+def _per_unit(*values: Any) -> dict[str, Any]:
+    return dict(zip(_ALL_UNITS, values))
+
+
+#: each sensor fault kind's parameters (docs/parameters.md shows :func:`fault_table`)
+FAULT_PARAMETERS: dict[str, dict[str, FaultParameter]] = {
     "dead": {}, "stuck": {},
-    # growing offset: rate in the channel's unit per second (+ reads high)
-    "drift": {"rate": ("unit", (-1e4, 1e4))},
-    # spikes (+-magnitude, random sign) or dropouts (reads 0), each sample with probability rate
-    "intermittent": {"mode": ("spikes", None), "rate": (0.2, (0.0, 1.0)),
-                     "magnitude": ("unit", (0.0, 1e5))},
-    # extra white noise of factor times the channel's normal noise (at least its default)
-    "noisy": {"factor": (10.0, (1.0, 1e4))},
+    "drift": {"rate": FaultParameter(
+        _per_unit(0.3, 0.2, 200.0), _per_unit((0.01, 0.5), (0.005, 0.2), (20.0, 500.0)),
+        (-1e4, 1e4),
+        "growing offset per second, in the channel's unit (+ reads high; the typical range "
+        "is its size, either sign)")},
+    "intermittent": {
+        "mode": FaultParameter("spikes", None, INTERMITTENT_MODES,
+                               "what a hit sample reads"),
+        "rate": FaultParameter(0.2, (0.05, 0.5), (0.0, 1.0),
+                               "probability that a sample is hit"),
+        "magnitude": FaultParameter(_per_unit(1.0, 1.0, 400.0),
+                                    _per_unit((0.3, 3.0), (0.3, 3.0), (100.0, 1000.0)),
+                                    (0.0, 1e5),
+                                    "size of a spike, in the channel's unit")},
+    "noisy": {"factor": FaultParameter(10.0, (3.0, 30.0), (1.0, 1e4),
+                                       "the added noise over the channel's normal white "
+                                       "noise (at least its default's)")},
+    "scale": {"factor": FaultParameter(1.1, (0.85, 1.15), (0.5, 2.0),
+                                       "the reading's gain (a wrong wheel diameter "
+                                       "entered, a misaligned radar)")},
 }
+#: what each kind does to the reading
+FAULT_EFFECTS: dict[str, str] = {
+    "dead": "0", "stuck": "frozen at the last reading before the start",
+    "drift": "+ `rate` x (t - start)",
+    "intermittent": "each sample with probability `rate`: + or - `magnitude` "
+                    "(`mode=\"spikes\"`) or 0 (`mode=\"dropouts\"`)",
+    "noisy": "+ white noise of `factor` x the channel's white noise",
+    "scale": "x `factor`",
+}
+
+
+def kind_channels(kind: str) -> tuple[str, ...]:
+    """The channels a sensor fault of `kind` can act on."""
+    return SPEED_CHANNELS if kind == "scale" else SENSOR_CHANNELS
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, dict):
+        return ", ".join(f"{_fmt(x)} {u}" for u, x in v.items())
+    if isinstance(v, tuple) and len(v) == 2 and not isinstance(v[0], str):
+        return f"{v[0]:g} to {v[1]:g}"
+    if isinstance(v, tuple):
+        return " or ".join(v)
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def fault_table() -> str:
+    """The markdown tables of the sensor fault kinds (FAULT_PARAMETERS) and the channel
+    groups (CHANNEL_GROUPS) that docs/parameters.md shows."""
+    rows = ["| kind | reading | channels | parameters |", "|---|---|---|---|"]
+    for kind, params in FAULT_PARAMETERS.items():
+        chans = "the speeds" if kind_channels(kind) == SPEED_CHANNELS else "all"
+        ps = "; ".join(f"`{n}`, {p.meaning}: default {_fmt(p.default)}"
+                       + (f", typical {_fmt(p.typical)}" if p.typical is not None else "")
+                       + f", accepted {_fmt(p.valid)}" for n, p in params.items()) or "-"
+        rows.append(f"| `{kind}` | {FAULT_EFFECTS[kind]} | {chans} | {ps} |")
+    rows += ["", "| group | channels |", "|---|---|"]
+    rows += [f"| `{g}` | {', '.join(f'`{c}`' for c in cs)} |" for g, cs in CHANNEL_GROUPS.items()]
+    return "\n".join(rows) + "\n"
 
 
 @dataclass(frozen=True)
 class SensorFault:
-    """One sensor fault: a `channel` of SENSOR_CHANNELS fails in the way of `kind` from
-    `start_s` seconds into the episode on, with the kind's `params` (FAULT_PARAMETERS)."""
+    """One sensor fault: `channel` (a channel of SENSOR_CHANNELS, a group name of
+    CHANNEL_GROUPS or a tuple of channels) fails in the way of `kind` from `start_s` seconds
+    into the episode on, with the kind's `params` (FAULT_PARAMETERS)."""
 
-    channel: str
+    channel: str | tuple[str, ...]
     kind: str
     start_s: float = 0.0
     params: Mapping[str, Any] = field(default_factory=dict)
 
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """The channels the fault acts on."""
+        return group_channels(self.channel)
+
     def as_dict(self) -> dict[str, Any]:
-        """The ground truth that ``info["sensor_faults"]`` reports."""
-        return {"channel": self.channel, "kind": self.kind, "start_s": self.start_s,
-                **dict(self.params)}
+        """The ground truth that ``info["sensor_faults"]`` reports; a fault on a group also
+        lists its `channels`."""
+        out: dict[str, Any] = {"channel": self.channel if isinstance(self.channel, str)
+                               else list(self.channel), "kind": self.kind,
+                               "start_s": self.start_s, **dict(self.params)}
+        if not isinstance(self.channel, str) or self.channel in CHANNEL_GROUPS:
+            out["channels"] = list(self.channels)
+        return out
+
+
+def group_channels(channel: str | Sequence[str]) -> tuple[str, ...]:
+    """The channels of a channel, a group name or a list of channels."""
+    if isinstance(channel, str):
+        return CHANNEL_GROUPS.get(channel, (channel,))
+    return tuple(channel)
 
 
 def _fault_default(kind: str, name: str, channel: str) -> Any:
-    value = FAULT_PARAMETERS[kind][name][0]
-    if value == "unit":
-        unit = CHANNEL_UNITS[channel]
-        if kind == "drift":  # a drift worth noticing within a few seconds
-            return {"m/s": 0.3, "m/s^2": 0.2, "N m": 200.0}[unit]
-        return _SPEED[unit]
-    return value
+    value = FAULT_PARAMETERS[kind][name].default
+    return value[CHANNEL_UNITS[channel]] if isinstance(value, dict) else value
+
+
+def _fault_channel(channel: Any, kind: str, channels: Sequence[str]) -> str | tuple[str, ...]:
+    """A validated channel spec: a channel, a group name or a list of distinct channels."""
+    if isinstance(channel, (list, tuple)):
+        if not channel or len(set(channel)) != len(channel) or \
+                not all(isinstance(c, str) for c in channel):
+            raise ValueError(f"a sensor fault channel list must name distinct channels, "
+                             f"got {channel!r}")
+        spec: str | tuple[str, ...] = tuple(channel)
+    elif isinstance(channel, str) and (channel in SENSOR_CHANNELS or channel in CHANNEL_GROUPS):
+        spec = channel
+    else:
+        raise ValueError(f"unknown sensor fault channel {channel!r}; known: "
+                         f"{list(SENSOR_CHANNELS)} and the groups {list(CHANNEL_GROUPS)}")
+    for c in group_channels(spec):
+        if c not in SENSOR_CHANNELS:
+            raise ValueError(f"unknown sensor fault channel {c!r} in {channel!r}; known: "
+                             f"{list(SENSOR_CHANNELS)}")
+        if c not in channels:
+            raise ValueError(f"sensor fault channel {c!r} is not in this observation "
+                             f"(it has {[x for x in SENSOR_CHANNELS if x in channels]})")
+        if c not in kind_channels(kind):
+            raise ValueError(f"a {kind!r} fault acts on {list(kind_channels(kind))} only, "
+                             f"not on channel {c!r}")
+    return spec
 
 
 def make_fault(spec: Mapping[str, Any] | SensorFault,
                channels: Sequence[str] = SENSOR_CHANNELS) -> SensorFault:
-    """A validated fault from a dict ``{"channel", "kind", "start_s", <kind's params>}``;
-    ValueError naming an unknown channel or kind, a negative start or a bad parameter.
-    `channels`: the channels the observation has."""
+    """A validated fault from a dict ``{"channel", "kind", "start_s", <kind's params>}``
+    (``channel``: a channel, a group name of CHANNEL_GROUPS or a list of channels; a
+    ``channels`` entry, as ``as_dict`` writes for a group, must match it); ValueError naming
+    an unknown channel or kind, a negative start or a bad parameter. `channels`: the
+    channels the observation has. A parameter in the channel's unit given as one number
+    applies to each channel of a group in that channel's unit; a dict channel -> value
+    gives each its own (a group of mixed units takes each unit's default so)."""
     if isinstance(spec, SensorFault):
         spec = spec.as_dict()
     if not isinstance(spec, Mapping):
@@ -281,52 +442,75 @@ def make_fault(spec: Mapping[str, Any] | SensorFault,
     spec = dict(spec)
     channel = spec.pop("channel", None)
     kind = spec.pop("kind", None)
-    if channel not in SENSOR_CHANNELS:
-        raise ValueError(f"unknown sensor fault channel {channel!r}; known: {list(SENSOR_CHANNELS)}")
-    if channel not in channels:
-        raise ValueError(f"sensor fault channel {channel!r} is not in this observation "
-                         f"(it has {[c for c in SENSOR_CHANNELS if c in channels]})")
+    listed = spec.pop("channels", None)
     if kind not in FAULT_KINDS:
         raise ValueError(f"unknown sensor fault kind {kind!r}; known: {list(FAULT_KINDS)}")
+    channel = _fault_channel(channel, kind, channels)
+    if listed is not None and tuple(listed) != group_channels(channel):
+        raise ValueError(f"sensor fault channels {listed!r} do not match channel {channel!r}")
     start = _number("sensor fault start_s", spec.pop("start_s", 0.0), 0.0, math.inf)
     params: dict[str, Any] = {}
     known = FAULT_PARAMETERS[kind]
-    for name, value in spec.items():
+    for name in spec:
         if name not in known:
             raise ValueError(f"unknown parameter {name!r} of a {kind!r} fault; known: "
                              f"{sorted(known) or 'none'}")
-    for name, (_, rng) in known.items():
+    chans = group_channels(channel)
+    mixed = len({CHANNEL_UNITS[c] for c in chans}) > 1
+    for name, p in known.items():
         value = spec.get(name)
-        if value is None:
-            value = _fault_default(kind, name, channel)
         if name == "mode":
+            value = p.default if value is None else value
             if value not in INTERMITTENT_MODES:
                 raise ValueError(f"intermittent fault mode must be one of "
                                  f"{list(INTERMITTENT_MODES)}, got {value!r}")
+        elif isinstance(value, Mapping):  # per channel of a group
+            if set(value) != set(chans):
+                raise ValueError(f"{kind} fault {name} given per channel must name the "
+                                 f"channels {list(chans)}, got {value!r}")
+            value = {c: _number(f"{kind} fault {name}[{c!r}]", value[c], *p.valid)
+                     for c in chans}
+        elif value is not None:
+            value = _number(f"{kind} fault {name}", value, *p.valid)
+        elif isinstance(p.default, dict) and mixed:  # each channel its unit's default
+            value = {c: _fault_default(kind, name, c) for c in chans}
         else:
-            value = _number(f"{kind} fault {name}", value, *rng)
+            value = _fault_default(kind, name, chans[0])
         params[name] = value
     return SensorFault(channel, kind, start, params)
 
 
 def make_faults(specs: Sequence[Any] | None, channels: Sequence[str] = SENSOR_CHANNELS
                 ) -> tuple[SensorFault, ...]:
-    """Validated faults from a list of dicts (None or [] : no fault); at most MAX_FAULTS."""
+    """Validated faults from a list of dicts (None or [] : no fault); at most MAX_FAULTS,
+    on at most MAX_FAULT_ROWS channels in all."""
     if specs is None:
         return ()
     if isinstance(specs, (Mapping, str)) or not isinstance(specs, Sequence):
         raise TypeError(f"sensor_faults must be a list of fault dicts, got {specs!r}")
     if len(specs) > MAX_FAULTS:
         raise ValueError(f"at most {MAX_FAULTS} sensor faults, got {len(specs)}")
-    return tuple(make_fault(s, channels) for s in specs)
+    out = tuple(make_fault(s, channels) for s in specs)
+    rows = sum(len(f.channels) for f in out)
+    if rows > MAX_FAULT_ROWS:
+        raise ValueError(f"sensor faults on at most {MAX_FAULT_ROWS} channels in all, got "
+                         f"{rows}: {specs!r}")
+    return out
 
 
+#: the kinds of the default random draw: the sensor faults of a reading that fails outright
+#: or wanders; `scale`, the actuator kinds (envs.physics.actuators) and the channel groups are
+#: drawn where asked for (``kinds``: a list, or "all"; ``channels``)
+DEFAULT_RANDOM_KINDS: tuple[str, ...] = ("dead", "stuck", "drift", "intermittent", "noisy")
+ALL_KINDS: tuple[str, ...] = FAULT_KINDS + ACTUATOR_KIND_NAMES
 #: a random fault draw (the training randomization): keys and their defaults
 FAULT_RANDOMIZATION_DEFAULTS: dict[str, Any] = {
     "probability": 1.0,  # share of episodes with one fault
-    "kinds": list(FAULT_KINDS),
-    "channels": None,  # None: every sensor channel of the observation
+    "kinds": list(DEFAULT_RANDOM_KINDS),  # a list of sensor and actuator kinds, or "all"
+    "channels": None,  # None: every sensor channel of the observation; may name groups
+    "targets": None,  # None: every actuator target (envs.physics.actuators.ACTUATOR_TARGETS)
     "start_s": (0.0, 5.0),  # uniform start time, s
+    "levels": "default",  # "default": each kind's default size; "typical": over its range
 }
 
 
@@ -343,41 +527,99 @@ def fault_randomization(spec: Mapping[str, Any] | None, channels: Sequence[str]
                          f"{sorted(FAULT_RANDOMIZATION_DEFAULTS)}")
     out = {**FAULT_RANDOMIZATION_DEFAULTS, **spec}
     out["probability"] = _number("fault_randomization probability", out["probability"], 0.0, 1.0)
-    kinds = list(out["kinds"])
+    kinds = list(ALL_KINDS) if out["kinds"] == "all" else list(out["kinds"])
     for k in kinds:
-        if k not in FAULT_KINDS:
-            raise ValueError(f"unknown sensor fault kind {k!r}; known: {list(FAULT_KINDS)}")
+        if k not in ALL_KINDS:
+            raise ValueError(f"unknown fault kind {k!r} in fault_randomization kinds; known: "
+                             f"{list(ALL_KINDS)} or 'all'")
     if not kinds:
         raise ValueError("fault_randomization kinds is empty")
     chans = [c for c in SENSOR_CHANNELS if c in channels] if out["channels"] is None \
         else list(out["channels"])
-    for c in chans:
-        make_fault({"channel": c, "kind": "dead"}, channels)  # names it if unknown or absent
-    if not chans:
-        raise ValueError("fault_randomization has no channel to fail")
+    for c in chans:  # names it if unknown or absent
+        _fault_channel(list(c) if isinstance(c, (list, tuple)) else c, "dead", channels)
+    targets = list(ACTUATOR_TARGETS) if out["targets"] is None else list(out["targets"])
+    for tg in targets:
+        if tg not in ACTUATOR_TARGETS:
+            raise ValueError(f"unknown fault_randomization target {tg!r}; known: "
+                             f"{list(ACTUATOR_TARGETS)}")
+    for k in kinds:
+        if k in FAULT_KINDS and not _applicable(k, chans):
+            raise ValueError(f"fault_randomization has no channel a {k!r} fault acts on "
+                             f"(channels {chans})")
+        if k in ACTUATOR_FAULT_KINDS and not [t for t in targets if t in targets_of(k)]:
+            raise ValueError(f"fault_randomization has no target a {k!r} fault acts on "
+                             f"(targets {targets})")
+    if out["levels"] not in ("default", "typical"):
+        raise ValueError(f"fault_randomization levels must be 'default' or 'typical', "
+                         f"got {out['levels']!r}")
     lo, hi = out["start_s"]
     lo = _number("fault_randomization start_s", lo, 0.0, math.inf)
     hi = _number("fault_randomization start_s", hi, lo, math.inf)
     return {"probability": out["probability"], "kinds": kinds, "channels": chans,
-            "start_s": (lo, hi)}
+            "targets": targets, "start_s": (lo, hi), "levels": out["levels"]}
+
+
+def _applicable(kind: str, chans: Sequence[Any]) -> list[Any]:
+    """The entries of `chans` (channels, groups or lists) that a `kind` fault can act on."""
+    ok = kind_channels(kind)
+    return [c for c in chans if all(x in ok for x in group_channels(c))]
+
+
+def _draw_level(rng: np.random.Generator, lo: float, hi: float) -> float:
+    """A size in the typical range [lo, hi]: log-uniform where it spans ten times or more."""
+    if lo > 0.0 and hi >= 10.0 * lo:
+        return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+    return float(rng.uniform(lo, hi))
 
 
 def draw_fault(rng: np.random.Generator, spec: Mapping[str, Any], channels: Sequence[str]
-               ) -> SensorFault | None:
+               ) -> SensorFault | ActuatorFault | None:
     """One random fault of a validated `fault_randomization` spec (None: this episode has
-    none): a kind and a channel uniformly, a uniform start, and the kind's parameters with a
-    random sign (drift, spikes) or mode (intermittent)."""
+    none): a kind uniformly, a channel (or group) it acts on or a target uniformly, a uniform
+    start, then its parameters. Levels "default": the kind's default size with a random sign
+    (drift, scale: 1 +- (default - 1)) or mode (intermittent); "typical": each numeric
+    parameter drawn over its typical range (log-uniform where it spans ten times or more), a
+    drift with a random sign. With the default kinds and levels the draws are those of the
+    five kinds alone (the same generator calls)."""
     if rng.random() >= spec["probability"]:
         return None
     kind = spec["kinds"][int(rng.integers(len(spec["kinds"])))]
-    channel = spec["channels"][int(rng.integers(len(spec["channels"])))]
+    typical = spec.get("levels", "default") == "typical"
+    if kind in ACTUATOR_FAULT_KINDS:
+        targets = [t for t in spec["targets"] if t in targets_of(kind)]
+        target = targets[int(rng.integers(len(targets)))]
+        start = float(rng.uniform(*spec["start_s"]))
+        params = {n: (_draw_level(rng, *p.typical) if typical else p.default)
+                  for n, p in ACTUATOR_FAULT_KINDS[kind].params.items()}
+        return make_actuator_fault({"target": target, "kind": kind, "start_s": start, **params})
+    chans = _applicable(kind, spec["channels"])
+    channel = chans[int(rng.integers(len(chans)))]
+    first = group_channels(channel)[0]
+    unit = CHANNEL_UNITS[first]
     start = float(rng.uniform(*spec["start_s"]))
     params: dict[str, Any] = {}
     if kind == "drift":
-        params["rate"] = _fault_default(kind, "rate", channel) * (1.0 if rng.random() < 0.5 else -1.0)
+        sign = 1.0 if rng.random() < 0.5 else -1.0
+        p = FAULT_PARAMETERS["drift"]["rate"]
+        params["rate"] = sign * (_draw_level(rng, *p.typical[unit]) if typical
+                                 else p.default[unit])
     elif kind == "intermittent":
         params["mode"] = INTERMITTENT_MODES[int(rng.integers(2))]
-    return make_fault({"channel": channel, "kind": kind, "start_s": start, **params}, channels)
+        if typical:
+            ps = FAULT_PARAMETERS["intermittent"]
+            params["rate"] = _draw_level(rng, *ps["rate"].typical)
+            params["magnitude"] = _draw_level(rng, *ps["magnitude"].typical[unit])
+    elif kind == "noisy" and typical:
+        params["factor"] = _draw_level(rng, *FAULT_PARAMETERS["noisy"]["factor"].typical)
+    elif kind == "scale":
+        p = FAULT_PARAMETERS["scale"]["factor"]
+        if typical:
+            params["factor"] = _draw_level(rng, *p.typical)
+        else:
+            params["factor"] = 1.0 + (p.default - 1.0) * (1.0 if rng.random() < 0.5 else -1.0)
+    ch = list(channel) if isinstance(channel, (list, tuple)) else channel
+    return make_fault({"channel": ch, "kind": kind, "start_s": start, **params}, channels)
 
 
 # ---------------------------------------------------------------------------
@@ -385,23 +627,26 @@ def draw_fault(rng: np.random.Generator, spec: Mapping[str, Any], channels: Sequ
 # ---------------------------------------------------------------------------
 # settings row (per train and episode: the episode's draws included)
 (S_SCALE, S_PITCH, S_WINDOW, S_TIMER, S_JITTER, S_WNOISE, S_RGAIN, S_RNOISE, S_RPERIOD,
- S_RPHASE, S_RMIN, S_RDROP, S_ANOISE, S_ABIAS, S_TNOISE, S_LAT, S_ON) = (
-    0, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19)
-NSET = 20
+ S_RPHASE, S_RMIN, S_RDROP, S_ANOISE, S_ABIAS, S_TNOISE, S_LAT, S_ON, S_SLOPE, S_MGAIN) = (
+    0, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21)
+NSET = 22
 # state row: per wheel the last edge (index, time) and the last M/T value, the path and the
 # circumferential speed at the last sample; the radar's last update time, reading and the
 # body speed at the last sample; the last sample's true deceleration and torques; each
-# channel's last reading
+# channel's last reading; the odometer's distance and its last speed
 (T_EDGE, T_ETIME, T_MT, T_PATH, T_WS) = (0, 4, 8, 12, 16)
 T_RTIME, T_RREAD, T_V, T_DECEL = 20, 21, 22, 23
 T_TQ = 24  # 2 values
 T_OUT = 26  # NSC values
-NSTATE = T_OUT + NSC
-# fault rows: channel, kind, start, p1, p2, value at the start (stuck), active (0/1)
-(F_CH, F_KIND, F_START, F_P1, F_P2, F_HELD, F_ON) = range(7)
-FSTRIDE = 7
+T_ODO = T_OUT + NSC
+T_ODOV = T_ODO + 1
+NSTATE = T_ODOV + 1
+# fault rows (one per faulted channel): channel, kind, start, p1, p2, value at the start
+# (stuck), active (0/1), the fault it belongs to (its random deviates)
+(F_CH, F_KIND, F_START, F_P1, F_P2, F_HELD, F_ON, F_SRC) = range(8)
+FSTRIDE = 8
 #: normal deviates per train and control step: 4 jitter, 4 wheel noise, radar noise and
-#: dropout, accelerometer, 2 torques, then 2 per fault
+#: dropout, accelerometer, 2 torques, then 2 per fault (shared by a group's channels)
 N_RANDOM = 13 + 2 * MAX_FAULTS
 
 
@@ -409,7 +654,8 @@ def pack_settings(settings: Mapping[str, float], rng: np.random.Generator | None
                   wheel_radius_m: float, out: np.ndarray) -> None:
     """Write one episode's settings row (NSET) into `out`: the settings and the episode's
     draws from `rng` (the axles' diameter errors, the radar's bias and update phase, the
-    accelerometer's bias). `rng` None: no draw (zero errors, phase 0)."""
+    accelerometer's bias, the route map's slope error, the consist's mass error). `rng`
+    None: no draw (zero errors, phase 0)."""
     def u(bound: float) -> float:
         return 0.0 if rng is None or bound == 0.0 else float(rng.uniform(-bound, bound))
 
@@ -432,27 +678,42 @@ def pack_settings(settings: Mapping[str, float], rng: np.random.Generator | None
     out[S_TNOISE] = settings["torque_noise_nm"]
     out[S_LAT] = settings["latency_s"]
     out[S_ON] = 0.0 if is_ideal(settings) else 1.0
+    # the route map's slope error e (per mille) reads in the slope and, through the gravity
+    # compensation, as -g e / 1000 in the deceleration
+    out[S_SLOPE] = u(settings["slope_error_permille"])
+    out[S_ABIAS] -= G0 * out[S_SLOPE] / 1000.0
+    out[S_MGAIN] = 1.0 + u(settings["mass_error"])
+
+
+def _of_channel(value: Any, channel: str) -> float:
+    """A fault parameter's value on `channel` (given per channel of a group, or one number)."""
+    return value[channel] if isinstance(value, Mapping) else value
 
 
 def pack_faults(faults: Sequence[SensorFault], settings: Mapping[str, float],
                 out: np.ndarray) -> None:
-    """Write the faults of one train into its (MAX_FAULTS, FSTRIDE) rows; unused rows get
-    channel -1. The noisy fault's std is its factor times the channel's normal noise (at
-    least the default's)."""
+    """Write the faults of one train into its (MAX_FAULT_ROWS, FSTRIDE) rows, one per
+    faulted channel; unused rows get channel -1. The noisy fault's std is its factor times
+    the channel's normal noise (at least the default's)."""
     out[:] = 0.0
     out[:, F_CH] = -1.0
+    r = 0
     for j, f in enumerate(faults):
-        row = out[j]
-        row[F_CH], row[F_KIND], row[F_START] = SC[f.channel], FK[f.kind], f.start_s
         p = f.params
-        if f.kind == "drift":
-            row[F_P1] = p["rate"]
-        elif f.kind == "intermittent":
-            row[F_P1] = p["rate"]
-            row[F_P2] = p["magnitude"] if p["mode"] == "spikes" else -1.0  # < 0: dropouts
-        elif f.kind == "noisy":
-            key = CHANNEL_NOISE[f.channel]
-            row[F_P1] = p["factor"] * max(settings[key], SENSOR_PARAMETERS[key].default)
+        for c in f.channels:
+            row = out[r]
+            r += 1
+            row[F_CH], row[F_KIND], row[F_START], row[F_SRC] = SC[c], FK[f.kind], f.start_s, j
+            if f.kind == "drift":
+                row[F_P1] = _of_channel(p["rate"], c)
+            elif f.kind == "intermittent":
+                row[F_P1] = p["rate"]
+                row[F_P2] = _of_channel(p["magnitude"], c) if p["mode"] == "spikes" else -1.0
+            elif f.kind == "noisy":
+                key = CHANNEL_NOISE[c]
+                row[F_P1] = p["factor"] * max(settings[key], SENSOR_PARAMETERS[key].default)
+            elif f.kind == "scale":
+                row[F_P1] = p["factor"]
 
 
 @nb.njit(cache=True, inline="always")
@@ -549,12 +810,13 @@ def sense(t1: float, h: float, v: float, decel: float, paths: np.ndarray,
           F: np.ndarray, z: np.ndarray, reset: bool, out: np.ndarray) -> None:
     """The sensor readings (NSC, physical units, SENSOR_CHANNELS order) of one train at time
     `t1`, the control step just taken being `h` s: body speed `v`, mean deceleration `decel`,
-    the wheels' paths r phi (m) and circumferential speeds (m/s), the actual torques. `S` the
-    settings row, `ST` the sensor state (updated), `F` the faults (their stuck values and
-    activity updated), `z` N_RANDOM standard normal deviates. `reset`: the first reading of
-    an episode (the sensors start settled on the true speeds). Every sensor reads what was
-    `latency_s` ago: the wheels' M/T window ends then, the radar's update must be that old,
-    the accelerometer and the torque feedback read the signal then."""
+    the wheels' paths r phi (m) and circumferential speeds (m/s), the torques on the wheels.
+    `S` the settings row, `ST` the sensor state (updated; the odometer's distance in
+    ST[T_ODO]), `F` the faults (their stuck values and activity updated), `z` N_RANDOM
+    standard normal deviates. `reset`: the first reading of an episode (the sensors start
+    settled on the true speeds, the odometer at 0). Every sensor reads what was `latency_s`
+    ago: the wheels' M/T window ends then, the radar's update must be that old, the
+    accelerometer and the torque feedback read the signal then."""
     on = S[S_ON] > 0.0
     lam = min(S[S_LAT] / h, 1.0) if (h > 0.0 and not reset) else 0.0
     if reset:
@@ -616,7 +878,8 @@ def sense(t1: float, h: float, v: float, decel: float, paths: np.ndarray,
         if F[j, F_ON] == 0.0:  # the fault begins: a stuck sensor keeps its last reading
             F[j, F_HELD] = out[c] if reset else ST[T_OUT + c]
             F[j, F_ON] = 1.0
-        za, zb = z[13 + 2 * j], z[14 + 2 * j]
+        src = int(F[j, F_SRC])
+        za, zb = z[13 + 2 * src], z[14 + 2 * src]
         if kind == 0:  # dead
             out[c] = 0.0
         elif kind == 1:  # stuck
@@ -629,7 +892,19 @@ def sense(t1: float, h: float, v: float, decel: float, paths: np.ndarray,
                     out[c] = 0.0
                 else:
                     out[c] += F[j, F_P2] * (1.0 if zb >= 0.0 else -1.0)
-        else:  # noisy
+        elif kind == 4:  # noisy
             out[c] += F[j, F_P1] * zb
+        else:  # scale
+            out[c] *= F[j, F_P1]
     for c in range(NSC):
         ST[T_OUT + c] = out[c]
+    # odometry: the ground-speed reading integrated, the fastest wheel where it reads below
+    # the radar's minimum speed
+    vs = out[SC_RADAR]
+    if not (vs >= S[S_RMIN] and vs > 0.0):
+        vs = max(max(out[0], out[1]), max(max(out[2], out[3]), 0.0))
+    if reset:
+        ST[T_ODO] = 0.0
+    else:
+        ST[T_ODO] += 0.5 * h * (ST[T_ODOV] + vs)
+    ST[T_ODOV] = vs

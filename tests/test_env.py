@@ -1,4 +1,4 @@
-"""MineTrainBraking-v1, the single env: Gymnasium/SB3 conventions, physics, reward, errors."""
+"""MineTrainBraking-v2, the single env: Gymnasium/SB3 conventions, physics, reward, errors."""
 
 from __future__ import annotations
 
@@ -21,10 +21,9 @@ from envs.mine_train_env import (
 )
 from envs.physics.estimates import estimate_stop_distance
 from envs.physics.measure import MI
+from envs.registration import ENV_ID
 from envs.scenarios import scenario_names
 from envs.simulate import simulate
-
-ENV_ID = "MineTrainBraking-v1"
 
 
 def run_fixed(env: gym.Env, torque_nm: float, magnet: bool, seed: int = 0, **reset_kw):
@@ -68,6 +67,14 @@ def test_registered_with_time_limit_and_vector_entry_point():
     assert env.action_space == gym.spaces.Box(-1, 1, (2,), np.float32)
     assert env.observation_space.dtype == np.float32
     assert env.observation_space.shape == (len(OBS_NAMES),)
+
+
+def test_the_earlier_version_is_refused_with_gymnasiums_deprecation():
+    assert ENV_ID == "MineTrainBraking-v2"
+    with pytest.raises(gym.error.DeprecatedEnv, match="v1.*deprecated.*MineTrainBraking-v2"):
+        gym.make("MineTrainBraking-v1")
+    with pytest.raises(gym.error.DeprecatedEnv, match="MineTrainBraking-v2"):
+        gym.make("envs:MineTrainBraking-v1")
 
 
 def test_contract_observation_names_scales_and_action_helpers():
@@ -237,7 +244,9 @@ def test_sensors_mode_noise_and_wheel_speeds():
     assert o1[i_speed] != o2[i_speed] and np.array_equal(o1, o3)
     assert abs(o1[i_speed] - 0.6) < 0.2  # 3 m/s / 5 plus noise of std 0.02
     i_slope = obs_index("slope", "sensors")
-    assert o1[i_slope] == o2[i_slope] == pytest.approx(0.2)  # the track map is exact
+    # the route map's slope: 10 per mille with one error of at most 1 per mille per episode
+    assert o1[i_slope] != o2[i_slope] and o1[i_slope] == o3[i_slope]
+    assert abs(o1[i_slope] * 50.0 - 10.0) <= 1.0 + 1e-4 and abs(o2[i_slope] * 50.0 - 10.0) <= 1.0001
 
 
 def test_finite_out_of_box_actions_are_clipped():
@@ -307,7 +316,7 @@ def test_same_seed_same_episode_in_process():
 
 def test_same_seed_same_episode_across_processes():
     code = ("import json, gymnasium as gym, numpy as np\n"
-            "env = gym.make('envs:MineTrainBraking-v1', observation='sensors')\n"
+            f"env = gym.make('envs:{ENV_ID}', observation='sensors')\n"
             "from tests.test_env import episode_trace\n"
             "print(json.dumps(episode_trace(env, seed=5)))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -334,7 +343,7 @@ def test_env_pickles_mid_episode():
 def test_subproc_vec_env_forkserver_and_async_vector_env():
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    fns = [functools.partial(gym.make, "envs:MineTrainBraking-v1") for _ in range(2)]
+    fns = [functools.partial(gym.make, f"envs:{ENV_ID}") for _ in range(2)]
     sub = SubprocVecEnv(fns, start_method="forkserver")
     dummy = DummyVecEnv(fns)
     try:

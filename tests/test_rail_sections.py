@@ -27,7 +27,7 @@ from envs.simulate import FixedProgram, simulate
 from envs.vector_env import MineTrainBrakingVectorEnv
 from train.cli import main as cli_main
 
-ENV_ID = "MineTrainBraking-v1"
+ENV_ID = envs.registration.ENV_ID
 WET = {"start_m": 8.0, "end_m": 16.0, "rail": "wet"}
 A_P = TrainParams().loco.half_wheelbase_m
 

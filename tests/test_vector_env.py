@@ -11,7 +11,7 @@ import envs  # noqa: F401
 from envs.sb3_vec import MineTrainBrakingSB3VecEnv
 from envs.vector_env import MineTrainBrakingVectorEnv
 
-ENV_ID = "MineTrainBraking-v1"
+ENV_ID = envs.registration.ENV_ID
 INFO_KEYS = ("distance_m", "speed_m_s", "time_s", "cost", "success", "wheel_lock", "max_slip",
              "stopped", "locked", "end_reason")
 

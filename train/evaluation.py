@@ -1,6 +1,6 @@
 """Evaluation of braking policies on scenario sets: episodes, metrics, tables and plots.
 
-One episode = one `MineTrainBraking-v1` run of a policy (a baseline or a saved model, see
+One episode = one `MineTrainBraking-v2` run of a policy (a baseline or a saved model, see
 `agents.loading`) from ``reset(seed=...)`` to the end. A set that declares random rails
 (`slopes`, see `envs.scenarios.SCENARIO_SETS`) draws, for slope scenario j and episode i, a
 rail condition from ``default_rng([seed, j, i])``, so every policy meets exactly the same
@@ -38,7 +38,7 @@ _ON_RAIL = slice(MI["on_rail_11"], MI["on_rail_11"] + 4)
 # envs and episodes
 # ---------------------------------------------------------------------------
 def make_env(scenario: Any = None, **kwargs: Any) -> Any:
-    """`gym.make("MineTrainBraking-v1", scenario=scenario, **kwargs)`."""
+    """`gym.make("MineTrainBraking-v2", scenario=scenario, **kwargs)`."""
     import gymnasium as gym
 
     return gym.make(ENV_ID, scenario=scenario, **kwargs)
@@ -173,13 +173,25 @@ def _policy_env_kwargs(policy: Any, env_kwargs: Mapping[str, Any] | None) -> dic
     return kw
 
 
-def _run_jobs(spec: str, jobs: list[EpisodeSpec], env_kwargs: Mapping[str, Any] | None
-              ) -> list[Episode]:
-    """Run `jobs` for one policy spec in this process (one env per distinct scenario)."""
+#: the most episodes of one policy that a task runs as one batch; fixed, so that a batch, and
+#: with it a torch policy's rounding, does not depend on the number of workers
+BLOCK_EPISODES = 64
+
+
+def _run_jobs(spec: str, jobs: list[EpisodeSpec], env_kwargs: Mapping[str, Any] | None,
+              batched: bool = True) -> list[Episode]:
+    """Run `jobs` for one policy spec in this process: as the rows of batched envs
+    (`train.batched.run_episodes`), or with `batched` False one at a time on a single env
+    (the reference: the same episodes)."""
     from agents.loading import load_policy, parse_spec
+
+    from .batched import Job, run_episodes
 
     policy = load_policy(spec)
     label = parse_spec(spec).label
+    if batched:
+        return run_episodes(policy, [Job(j.config, j.seed, j.scenario) for j in jobs], label,
+                            env_kwargs)
     kw = _policy_env_kwargs(policy, env_kwargs)
     out = []
     for job in jobs:
@@ -193,24 +205,27 @@ def _run_jobs(spec: str, jobs: list[EpisodeSpec], env_kwargs: Mapping[str, Any] 
 
 
 def _run_task(task: tuple[Any, ...]) -> list[Episode]:
-    """`_run_jobs` on one (policy, episodes, env_kwargs[, import_roots]) task: the unit of a
-    parallel sweep; the import roots go on sys.path first (custom controllers' modules)."""
+    """`_run_jobs` on one (policy, episodes, env_kwargs[, import_roots[, batched]]) task: the
+    unit of a parallel sweep; the import roots go on sys.path first (custom controllers'
+    modules)."""
     from agents.custom import add_import_roots
 
     add_import_roots(task[3] if len(task) > 3 else ())
-    return _run_jobs(task[0], task[1], task[2])
+    return _run_jobs(task[0], task[1], task[2], bool(task[4]) if len(task) > 4 else True)
 
 
 def evaluate(policies: Sequence[str], scenarios: str | Sequence[str] = "slopes",
              episodes: int = 8, seed: int = 0, randomize_rail: bool = True,
              env_kwargs: Mapping[str, Any] | None = None, workers: int = 1,
              progress: Callable[[int, int, str], None] | None = None,
-             backend: str = "process") -> list[Episode]:
+             backend: str = "process", batched: bool = True) -> list[Episode]:
     """Every policy spec on the same episodes; returns one :class:`Episode` per run.
 
-    `workers` > 1 (or ``backend="ray"``) runs chunks through :func:`train.sweep.parallel_map`
-    (results are identical). `progress(done, total, policy)` is called after every scenario
-    block in-process, and once at the end of a parallel sweep.
+    Each policy's episodes run in blocks of :data:`BLOCK_EPISODES`, a block as the rows of a
+    batched env (`train.batched`; `batched` False: one episode at a time on a single env,
+    the reference). `workers` > 1 (or ``backend="ray"``) runs the blocks through
+    :func:`train.sweep.parallel_map` (results are identical). `progress(done, total, policy)`
+    is called after every block in-process, and once at the end of a parallel sweep.
     """
     if not policies:
         raise ValueError("no policies given")
@@ -224,17 +239,20 @@ def evaluate(policies: Sequence[str], scenarios: str | Sequence[str] = "slopes",
         raise ValueError(f"workers must be a positive int, got {workers!r}")
     specs = episode_specs(scenarios, episodes, seed, randomize_rail)
     total = len(policies) * len(specs)
+    # blocks of a fixed size when batched; the one-case path keeps its blocks per scenario
+    # in-process and its chunks per worker in a sweep
+    step = BLOCK_EPISODES if batched else episodes
     if workers == 1 and backend == "process":
         out: list[Episode] = []
-        for p in policies:  # in-process; progress per scenario block
-            for i in range(0, len(specs), episodes):
-                out.extend(_run_jobs(p, specs[i:i + episodes], env_kwargs))
+        for p in policies:  # in-process; progress per block
+            for i in range(0, len(specs), step):
+                out.extend(_run_jobs(p, specs[i:i + step], env_kwargs, batched))
                 if progress:
                     progress(len(out), total, p)
         return out
-    chunk = max(1, math.ceil(len(specs) / (4 * workers)))
+    chunk = BLOCK_EPISODES if batched else max(1, math.ceil(len(specs) / (4 * workers)))
     roots = import_roots(policies)
-    tasks = [(p, specs[i:i + chunk], env_kwargs, roots) for p in policies
+    tasks = [(p, specs[i:i + chunk], env_kwargs, roots, batched) for p in policies
              for i in range(0, len(specs), chunk)]
     results = parallel_map(_run_task, tasks, workers=workers, backend=backend)
     if progress:

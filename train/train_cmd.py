@@ -24,7 +24,7 @@ def nonneg_int(text: str) -> int:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("train", help="train PPO / SAC / TD3 on MineTrainBraking-v1")
+    p = sub.add_parser("train", help="train PPO / SAC / TD3 on MineTrainBraking-v2")
     p.add_argument("--algo", choices=["ppo", "sac", "td3"], default=None,
                    help="algorithm (default ppo; with --resume: the run's)")
     p.add_argument("--timesteps", type=int,

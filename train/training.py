@@ -1,4 +1,4 @@
-"""Training braking controllers with Stable-Baselines3 on MineTrainBraking-v1.
+"""Training braking controllers with Stable-Baselines3 on MineTrainBraking-v2.
 
 `train(algo, timesteps, scenario, seed, n_envs, out)`: the batched env (through the SB3
 adapter of `envs.sb3_vec`, else a DummyVecEnv of single envs), VecNormalize (saved beside
@@ -77,7 +77,7 @@ class TrainingInterrupted(KeyboardInterrupt):
 
 
 def load_hyperparams(algo: str, path: str | os.PathLike | None = None) -> dict[str, Any]:
-    """The hyperparameters of `algo` for MineTrainBraking-v1 from an RL Zoo style yaml."""
+    """The hyperparameters of `algo` for MineTrainBraking-v2 from an RL Zoo style yaml."""
     algo = algo.lower()
     if algo not in ALGOS:
         raise ValueError(f"unknown algorithm {algo!r}; known: {list(ALGOS)}")

@@ -1,10 +1,10 @@
-# PPO for MineTrainBraking-v1 (RL Baselines3 Zoo layout: env id -> hyperparameters).
+# PPO for MineTrainBraking-v2 (RL Baselines3 Zoo layout: env id -> hyperparameters).
 # Tuned on this env: episodes last 50-400 control steps of 0.1 s and the reward comes
 # mostly at the end (stop bonus), hence the long horizon (gamma 0.998: a 26 s stop still
 # sees 0.6 of its bonus) and rollouts of 16 envs x 256 steps; a small initial action std
 # keeps early exploration from locking the wheels on every step; the learning rate decays
 # linearly (lin_) to settle the policy. 1e6 steps take about 5 minutes on 2 cores.
-MineTrainBraking-v1:
+MineTrainBraking-v2:
   n_envs: 16
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'

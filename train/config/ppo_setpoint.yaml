@@ -2,7 +2,7 @@
 # the policy sees 4 control steps of the `sensors` observation and the estimated slips, and
 # sets the slip target of each axle's wheel-slide protection every 0.1 s. The env settings
 # (observation="sensors", per_axle=True) come from agents.learned.ENV_KWARGS.
-MineTrainBraking-v1:
+MineTrainBraking-v2:
   n_envs: 16
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'

@@ -1,5 +1,5 @@
-# SAC for MineTrainBraking-v1 (RL Baselines3 Zoo layout).
-MineTrainBraking-v1:
+# SAC for MineTrainBraking-v2 (RL Baselines3 Zoo layout).
+MineTrainBraking-v2:
   n_envs: 4
   n_timesteps: !!float 2e5
   policy: 'MlpPolicy'
