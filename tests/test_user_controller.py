@@ -356,3 +356,25 @@ def test_compare_benchmarks_the_readme_controller_bare_and_supervised(user_folde
     assert f"| {BARE_LABEL} |" in headline and f"| {SUPERVISED_LABEL} |" in headline
     assert "under the safety supervisor" in headline.split(f"| {SUPERVISED_LABEL} |")[1] \
         .splitlines()[0]
+
+
+@pytest.mark.slow
+def test_a_direct_sb3_model_of_the_sensors_observation_gets_one_observation_too():
+    """An SB3 model (untrained, the `sensors` observation) under the supervisor: one
+    observation in, one action out, as SB3's own predict gives it."""
+    from stable_baselines3 import PPO
+
+    from agents.loading import SB3Policy
+
+    env = make_env("paper-stage2", observation="sensors", per_axle=True)
+    model = PPO("MlpPolicy", env, n_steps=8, batch_size=8, seed=0, device="cpu")
+    policy = SB3Policy(model, None, {"env_kwargs": {"observation": "sensors"}}, "tiny")
+    sup = Supervisor(policy).bind(env)
+    obs = _observations(2)
+    a, _ = sup.predict(obs[0], episode_start=np.array([True]))
+    assert a.shape == (3,)
+    bare, _ = model.predict(obs[0], deterministic=True)
+    assert bare.shape == (3,)
+    a, _ = sup.predict(obs, episode_start=np.ones(2, bool))
+    assert a.shape == (2, 3)
+    env.close()
