@@ -93,8 +93,11 @@ def import_target(spec: str) -> tuple[Any, str | None]:
         mod = importlib.import_module(module)
     except ModuleNotFoundError as exc:
         if exc.name and (module == exc.name or module.startswith(exc.name + ".")):
+            hint = (f"; write the module name without .py: {module.removesuffix('.py')}:{attr}"
+                    if module.endswith(".py") else "")
             raise ValueError(f"policy {spec!r}: no module named {exc.name!r} on the import path "
-                             f"(the current folder {os.getcwd()} and sys.path; {DOC})") from None
+                             f"(the current folder {os.getcwd()} and sys.path; {DOC}){hint}"
+                             ) from None
         raise ValueError(f"policy {spec!r}: importing {module!r} failed: {exc}") from exc
     except Exception as exc:  # the user's module raised on import: say which and why
         raise ValueError(f"policy {spec!r}: importing {module!r} raised "

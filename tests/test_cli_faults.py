@@ -471,3 +471,66 @@ def test_a_ctrl_c_where_it_would_be_lost_comes_again_after_it():
             assert time.monotonic() - t0 < 1.0
     finally:
         signal.signal(signal.SIGINT, old)
+
+
+def test_version_is_the_installed_package_version(capsys):
+    from importlib.metadata import version
+
+    from train.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"minebrake {version('minebrake')}"
+
+
+def test_the_help_is_a_users_description_and_lists_every_command(capsys):
+    from train.cli import COMMANDS, DESCRIPTION, main
+
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert " ".join(DESCRIPTION.split()) in out
+    assert "add_parser" not in out and "subcommand" not in out  # no developer docstring
+    assert len(COMMANDS) >= 10 and "leaderboard" in out and "benchmark" in out
+
+
+@pytest.mark.parametrize("command, shown", [
+    ("benchmark", ["--cases CASES distinct cases per suite (default: 100)",
+                   "--workers WORKERS worker processes (default: 2)",
+                   "(default: results/benchmark)", "(default: process)"]),
+    ("evaluate", ["(default: 8)", "(default: 0)", "(default: results/evaluate)"]),
+    ("compare", ["(default: results/compare)"]),
+    ("leaderboard", ["(default: standard output)"]),
+], ids=["benchmark", "evaluate", "compare", "leaderboard"])
+def test_subcommand_help_shows_the_defaults_once(capsys, command, shown):
+    from train.cli import main
+
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    for text in shown:
+        assert text in out, text
+    assert "(default: None)" not in out and "(default: False)" not in out
+    assert "default: 100) (default" not in out and out.count("(default: results/") <= 1
+
+
+@pytest.mark.parametrize("spec, exists", [("const60.py:Const60", True),
+                                          ("nowhere.py:Const60", False)])
+def test_a_spec_with_py_says_to_write_the_module_name_without_it(tmp_path, monkeypatch, capsys,
+                                                                  spec, exists):
+    from train.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", list(sys.path))  # the spec's import appends the folder
+    if exists:
+        (tmp_path / "const60.py").write_text("class Const60:\n    def predict(self, obs, "
+                                             "state=None, episode_start=None, "
+                                             "deterministic=True):\n        return [0.0], state\n")
+    assert main(["benchmark", "--policy", spec, "--cases", "1", "--out", "b"]) == 2
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    module = spec.split(".py")[0]
+    assert len(lines) == 1 and lines[0].startswith("minebrake benchmark: error:"), lines
+    assert lines[0].endswith(f"; write the module name without .py: {module}:Const60"), lines[0]
+    sys.modules.pop("const60", None)
+    assert not (tmp_path / "b").exists()

@@ -99,3 +99,49 @@ def test_the_command_renders_a_benchmark_case(tmp_path):
     assert summary["scenario"] == "patch-000" and summary["seed"] == make_cases("patch", 1)[0].seed
     with Image.open(out) as im:
         assert im.n_frames == summary["frames"] == A.expected_frames(summary["steps"], 10)
+
+
+def test_the_command_says_why_an_episode_is_no_success(tmp_path, monkeypatch, capsys):
+    """fixed:2000 locks the wheels of paper-stage1's train, which then runs away."""
+    from train.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["render", "--policy", "fixed:2000", "--scenario", "paper-stage1", "--every",
+                 "200", "--out", "x.gif", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert not s["success"] and s["wheel_lock"] and s["stop_distance_m"] is None
+    share = s["lock_time_s"] / (s["steps"] * 0.1)
+    assert 0 < share <= 1
+    assert s["failure_reasons"] == [
+        f"a wheel locked ({100 * share:.0f} % of the episode, {s['lock_time_s']:.1f} s)",
+        "it ran away (its speed rose past the runaway margin above its initial speed)"]
+    assert main(["render", "--policy", "fixed:2000", "--scenario", "paper-stage1", "--every",
+                 "200", "--out", "x.gif"]) == 0
+    line = capsys.readouterr().out.splitlines()[0]
+    assert f"did not stop ({s['distance_m']:.1f} m), no success: a wheel locked (" in line
+    assert "; it ran away (" in line
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("policy, scenario, reason", [
+    ("fixed:300", {"speed_m_s": 3.0, "mass_t": 100.0, "slope_permille": 0.0, "rail": "dry"},
+     r"it stopped \d\.\d m past the 40 m limit"),
+    ("fixed:0", {"speed_m_s": 3.0, "mass_t": 20.0, "slope_permille": 6.0, "rail": "dry"},
+     r"it ran on to 5\d\.\d m, past the 40 m limit and its margin, without stopping"),
+    ("fixed:0", {"speed_m_s": 0.5, "mass_t": 20.0, "slope_permille": 6.0, "rail": "dry"},
+     r"it had not stopped at the 60 s time limit \(\d+\.\d m\)"),
+    ("fixed:2000", {"speed_m_s": 3.0, "mass_t": 50.0, "slope_permille": 10.0, "rail": "wet"},
+     r"a wheel locked \(\d+ % of the episode, \d+\.\d s\)"),
+    ("fixed:1500+magnet", SHORT, None),
+], ids=["past-40-m", "overshoot", "time-limit", "lock-up", "success"])
+def test_each_broken_rule_is_named(policy, scenario, reason):
+    import re
+
+    from train.render_cmd import failure_reasons
+
+    rec = A.record_frames(policy, scenario, every=1000)
+    reasons = failure_reasons(rec)
+    if reason is None:
+        assert rec.success and reasons == []
+    else:
+        assert not rec.success and len(reasons) == 1 and re.fullmatch(reason, reasons[0]), reasons

@@ -39,6 +39,9 @@ class Recording:
     stop_distance_m: float | None
     distance_m: float
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    wheel_lock: bool = False  # a wheel locked at some time (envs.rules.is_locked)
+    lock_time_s: float = 0.0  # time with a wheel locked, s
+    end_reason: str = ""  # stopped, overshoot, runaway, or "" (the time limit)
 
 
 def expected_frames(steps: int, every: int) -> int:
@@ -111,7 +114,9 @@ def record_frames(policy: Any, scenario: Any = "paper-stage2", seed: int | None 
     finally:
         env.close()
     return Recording(frames, label, name, seed, steps, dt, bool(info["success"]),
-                     info["stop_distance_m"], float(info["distance_m"]), kw)
+                     info["stop_distance_m"], float(info["distance_m"]), kw,
+                     wheel_lock=bool(info["wheel_lock"]), lock_time_s=float(info["lock_time_s"]),
+                     end_reason=str(info["end_reason"]))
 
 
 def gif_bytes(frames: Sequence[np.ndarray], fps: float) -> bytes:

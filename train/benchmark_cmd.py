@@ -7,12 +7,25 @@ import json
 import sys
 
 from .benchmark import DEFAULT_CASES, DEFAULT_POLICIES, SUITES
+from .references import CASES as REFERENCE_CASES
 from .sweep import BACKENDS
+
+
+#: cases per suite of the quick benchmark, whose shipped reference results rank a quick run
+QUICK_CASES = min(REFERENCE_CASES)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("benchmark", help="policies on the held-out benchmark suites "
-                                         "(success, stop distance vs the oracle, CIs)")
+                                         "(success, stop distance vs the oracle, CIs)",
+                       description="Run each policy once on every case of the held-out "
+                                   "benchmark suites (docs/benchmark.md), beside the oracle, "
+                                   "and write results.md, results.csv, results.json, "
+                                   "episodes.csv and paired_stop.png to --out. `minebrake "
+                                   "leaderboard --results OUT/results.json` ranks the run "
+                                   "beside the shipped controllers: they ship with results of "
+                                   f"the default benchmark ({DEFAULT_CASES} cases per suite) "
+                                   f"and of the quick one (--cases {QUICK_CASES}).")
     p.add_argument("--policy", action="append", default=None,
                    help="a saved model path, a baseline, or package.module:attr (a controller of "
                         "your own, docs/controllers.md), as for evaluate (repeatable; default: "

@@ -37,9 +37,48 @@ def command_line(args: argparse.Namespace) -> str:
     return "minebrake " + shlex.join(getattr(args, "argv", None) or [args.command])
 
 
+#: what `minebrake --help` says first
+DESCRIPTION = ("Brake an underground mine train within the 40 m the mine safety standard allows: "
+               "simulate a braking run, train a learned controller, benchmark controllers (the "
+               "shipped ones or one of your own) on held-out cases, rank them on a leaderboard, "
+               "render an episode, and reproduce the paper's figures and the allowable train "
+               "mass. Each command's --help gives its options and their defaults.")
+
+
+class DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Help that ends each option with its default, unless its text already names one or it
+    has none to show (None, or a flag's False)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text.lower() or action.default is None or action.default is False:
+            return text
+        return super()._get_help_string(action)
+
+
+class CommandParser(argparse.ArgumentParser):
+    """A subcommand's parser: its help shows the defaults (:class:`DefaultsFormatter`)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", DefaultsFormatter)
+        super().__init__(*args, **kwargs)
+
+
+def version() -> str:
+    """The installed package's version (importlib.metadata)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
+
+    try:
+        return installed("minebrake")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="minebrake", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = argparse.ArgumentParser(prog="minebrake", description=DESCRIPTION)
+    parser.add_argument("--version", action="version", version=f"minebrake {version()}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=CommandParser)
     for name in COMMANDS:
         importlib.import_module(name).add_parser(sub)
     return parser

@@ -20,7 +20,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scenarios", action="append", default=None,
                    help="scenario set or name (repeatable): slopes, paper, paper-stage1, slope-20 ...")
     p.add_argument("--episodes", type=int, default=8, help="episodes per scenario")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0,
+                   help="the evaluation's seed: each episode's reset seed and rail derive from it")
     p.add_argument("--fixed-rail", action="store_true",
                    help="keep each scenario's rail condition in sets that draw a random rail per "
                         "episode (slopes); named scenarios always keep theirs")

@@ -2,12 +2,18 @@
 
 A results file is the ``results.json`` that `minebrake benchmark` or `minebrake compare` writes
 (`train.benchmark.write_reports`: ``{"meta": ..., "results": {suite: {policy: metrics}}}``).
-The files must come from the same benchmark (seed space, suites and cases per suite), since a
-ranking compares controllers on the same cases. Each controller's row is its ``all`` suite:
-success on the oracle-feasible cases, the stop distance paired against the oracle's, and the
-lock-ups on feasible cases. Rows are ranked by success, then by stop vs oracle (shorter
-first); exact ties share a rank. A controller in several files is ranked once, from the first
-file that has it.
+The files must come from the same benchmark (benchmark version, seed space, suites and cases
+per suite), since a ranking compares controllers on the same cases. The shipped reference of
+that benchmark (`train.references`), when one exists, joins them, so a user's run is ranked
+beside every shipped controller with no path into the repository; when none exists the page
+says which do and the benchmark command that matches one.
+
+Each controller's row is its ``all`` suite: success on the oracle-feasible cases, the stop
+distance paired against the oracle's, and the lock-ups on feasible cases. Deployable
+controllers are ranked by success, then by stop vs oracle (shorter first); exact ties share
+a rank. Privileged controllers (the oracle, the best fixed torques, a model on the ``full``
+observation) are reference bounds: listed in a table of their own, in the same order, and not
+ranked. A controller in several files is listed once, from the first file that has it.
 
 What a controller observes comes from the file's meta (``controllers``, written by
 `train.benchmark.report_meta`); for files without it the baselines are known by name and
@@ -19,16 +25,18 @@ from __future__ import annotations
 import json
 import math
 import os
+import shlex
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from agents.loading import baseline_observation
 
-from .benchmark import REFERENCE, _ci, _pct
+from . import references
+from .benchmark import DEFAULT_CASES, REFERENCE, SUITES, _ci, _pct
 from .files import atomic_write
 
-#: the meta fields that make two results files one benchmark
+#: the meta fields that make two results files of one benchmark version one benchmark
 SAME_BENCHMARK = ("entropy", "suites", "cases")
 #: what each observation reads, for the table
 OBSERVES = {"none": "nothing (open loop)", "scenario": "the scenario", "simulator": "the simulator",
@@ -53,22 +61,26 @@ class Entry:
 
 @dataclass(frozen=True)
 class Source:
-    """A results file and how it was made."""
+    """A results file and how it was made; `shipped`: a reference of the package."""
 
     path: str
     command: str | None
     cpu: str | None
+    shipped: bool = False
 
 
 @dataclass(frozen=True)
 class Leaderboard:
-    """Ranked entries (rank, entry), the sources they came from, the benchmark they share and
-    the controllers skipped because an earlier file had them."""
+    """Ranked deployable entries (rank, entry), the reference bounds (privileged entries, in
+    rank order), the sources they came from, the benchmark they share, the controllers skipped
+    because an earlier file had them, and a note when no shipped reference matched."""
 
     ranked: list[tuple[int, Entry]]
+    bounds: list[Entry]
     sources: list[Source]
     benchmark: dict[str, Any]
     skipped: list[str]
+    note: str | None = None
 
 
 def read_results(path: str | os.PathLike) -> dict[str, Any]:
@@ -98,7 +110,53 @@ def read_results(path: str | os.PathLike) -> dict[str, Any]:
 
 
 def _benchmark(meta: Mapping[str, Any]) -> dict[str, Any]:
-    return {k: meta[k] for k in SAME_BENCHMARK}
+    return {"benchmark_version": references.benchmark_version(meta),
+            **{k: meta[k] for k in SAME_BENCHMARK}}
+
+
+def _check_same(this: Mapping[str, Any], path: Any, first: Mapping[str, Any],
+                first_path: Any) -> None:
+    """A ValueError naming both files unless `this` is the benchmark `first` is."""
+    v, v0 = this["benchmark_version"], first["benchmark_version"]
+    if v != v0:
+        raise ValueError(f"{path} is another benchmark than {first_path}: benchmark version "
+                         f"{v} against {v0}; results of different benchmark versions are not "
+                         "comparable (their cases, metrics or rules differ): rerun both on one")
+    if this != first:
+        diff = ", ".join(f"{k} {this[k]!r} against {first[k]!r}" for k in SAME_BENCHMARK
+                         if this[k] != first[k])
+        raise ValueError(f"{path} is another benchmark than {first_path}: {diff}; a leaderboard "
+                         "ranks controllers on the same cases")
+
+
+def matching_command(meta: Mapping[str, Any], ref: references.Reference) -> str:
+    """The `minebrake benchmark` command that runs the controllers of `meta` on the benchmark
+    of the shipped reference `ref`."""
+    specs = [s for s in meta.get("specs") or [] if s != REFERENCE] or ["YOUR_SPEC"]
+    words = ["minebrake benchmark"] + [f"--policy {shlex.quote(s)}" for s in specs]
+    if list(ref.suites) != list(SUITES):
+        words.append("--suites " + " ".join(ref.suites))
+    if ref.cases != DEFAULT_CASES:
+        words.append(f"--cases {ref.cases}")
+    return " ".join(words)
+
+
+def no_reference_note(meta: Mapping[str, Any]) -> str:
+    """What the page says when no shipped reference is the benchmark of `meta`: which exist,
+    and per reference the benchmark command that would match it."""
+    b = _benchmark(meta)
+    n = len(b["suites"])
+    refs = references.shipped()
+    this = (f"benchmark version {b['benchmark_version']}: {n} suite{'s' * (n != 1)} "
+            f"({', '.join(b['suites'])}) x {b['cases']} cases, seed space {b['entropy']}")
+    if not refs:
+        return f"No shipped reference results are installed; this run is {this}."
+    lines = [f"No shipped reference is this benchmark ({this}), so its controllers are ranked "
+             "alone. The shipped references, every shipped controller on each: "
+             + "; ".join(r.describe() for r in refs) + ". To rank beside one, run:", "", "```"]
+    current = [r for r in refs if r.version == b["benchmark_version"]] or refs
+    lines += [matching_command(meta, r) for r in current] + ["```"]
+    return "\n".join(lines)
 
 
 def _describe(meta: Mapping[str, Any], label: str) -> tuple[str, bool | None]:
@@ -128,45 +186,63 @@ def rank(entries: Sequence[Entry]) -> list[tuple[int, Entry]]:
     return out
 
 
-def build(paths: Sequence[str | os.PathLike]) -> Leaderboard:
+def _entries(data: Mapping[str, Any], source: int, seen: set[str], skipped: list[str],
+             path: Any) -> list[Entry]:
+    """The rows of one results file, less the controllers of `seen` (added to `skipped`)."""
+    out = []
+    meta = data["meta"]
+    for label, m in data["results"]["all"].items():
+        if label in seen:
+            skipped.append(f"{label} ({path})")
+            continue
+        seen.add(label)
+        obs, priv = _describe(meta, label)
+        out.append(Entry(
+            controller=label, observation=obs, privileged=priv,
+            success=_number(m["feasible_success_rate"]), success_ci=m.get("feasible_success_ci"),
+            stop_vs_oracle=_number(m["paired_stop_ratio"]), stop_ci=m.get("paired_stop_ratio_ci"),
+            lockups=int(m["feasible_lockups"]), feasible_cases=int(m.get("feasible_cases", 0)),
+            source=source))
+    return out
+
+
+def _source(data: Mapping[str, Any], path: str, shipped: bool = False) -> Source:
+    meta = data["meta"]
+    machine = meta.get("machine") if isinstance(meta.get("machine"), dict) else {}
+    return Source(path, meta.get("command"), machine.get("cpu"), shipped)
+
+
+def build(paths: Sequence[str | os.PathLike], with_references: bool = True) -> Leaderboard:
     """The leaderboard of the results files `paths` (in order: a controller in several is
-    taken from the first); ValueError if they are not one benchmark."""
+    taken from the first) and, with `with_references`, of the shipped reference of their
+    benchmark (after them; not when one of `paths` is that file); ValueError if they are not
+    one benchmark."""
     if isinstance(paths, (str, os.PathLike)) or not paths:
         raise ValueError("no results files given")
+    files = [(str(p), read_results(p)) for p in paths]
+    first_path, first = files[0]
+    bench = _benchmark(first["meta"])
+    for path, data in files[1:]:
+        _check_same(_benchmark(data["meta"]), path, bench, first_path)
+    sources = [_source(data, path) for path, data in files]
+    note = None
+    if with_references:
+        ref = references.matching(first["meta"])
+        if ref is None:
+            note = no_reference_note(first["meta"])
+        else:
+            ref_data = read_results(ref.path)
+            if all(data != ref_data for _, data in files):
+                files.append((f"train/references/{ref.path.name}", ref_data))
+                sources.append(_source(ref_data, files[-1][0], shipped=True))
     entries: list[Entry] = []
-    sources: list[Source] = []
     skipped: list[str] = []
     seen: set[str] = set()
-    bench: dict[str, Any] | None = None
-    first = ""
-    for i, path in enumerate(paths):
-        data = read_results(path)
-        meta = data["meta"]
-        this = _benchmark(meta)
-        if bench is None:
-            bench, first = this, str(path)
-        elif this != bench:
-            diff = ", ".join(f"{k} {this[k]!r} against {bench[k]!r}" for k in SAME_BENCHMARK
-                             if this[k] != bench[k])
-            raise ValueError(f"{path} is another benchmark than {first}: {diff}; a leaderboard "
-                             "ranks controllers on the same cases")
-        machine = meta.get("machine") if isinstance(meta.get("machine"), dict) else {}
-        sources.append(Source(str(path), meta.get("command"), machine.get("cpu")))
-        for label, m in data["results"]["all"].items():
-            if label in seen:
-                skipped.append(f"{label} ({path})")
-                continue
-            seen.add(label)
-            obs, priv = _describe(meta, label)
-            entries.append(Entry(
-                controller=label, observation=obs, privileged=priv,
-                success=_number(m["feasible_success_rate"]),
-                success_ci=m.get("feasible_success_ci"),
-                stop_vs_oracle=_number(m["paired_stop_ratio"]),
-                stop_ci=m.get("paired_stop_ratio_ci"), lockups=int(m["feasible_lockups"]),
-                feasible_cases=int(m.get("feasible_cases", 0)), source=i))
-    assert bench is not None
-    return Leaderboard(rank(entries), sources, bench, skipped)
+    for i, (path, data) in enumerate(files):
+        entries += _entries(data, i, seen, skipped, path)
+    bounds = [e for _, e in rank([e for e in entries if e.privileged])]
+    return Leaderboard(rank([e for e in entries if not e.privileged]), bounds, sources, bench,
+                       skipped, note)
 
 
 def _observes(e: Entry) -> str:
@@ -176,28 +252,48 @@ def _observes(e: Entry) -> str:
     return f"{what}, " + ("**privileged**" if e.privileged else "deployable")
 
 
+def _row(e: Entry) -> list[str]:
+    """The cells of `e` after its rank: controller, observes, success, stop, lock-ups, source."""
+    name = f"{e.controller} (reference)" if e.controller == REFERENCE else e.controller
+    stop = _pct(e.stop_vs_oracle, True) + (_ci(e.stop_ci, True)
+                                           if e.stop_vs_oracle is not None else "")
+    success = _pct(e.success) + (_ci(e.success_ci) if e.success is not None else "")
+    return [name, _observes(e), success, stop, f"{e.lockups} of {e.feasible_cases}",
+            f"[{e.source + 1}]"]
+
+
+COLUMNS = ("controller", "observes", "success (feasible) [95 % CI]", "stop vs oracle [95 % CI]",
+           "lock-ups (feasible)", "source")
+
+
+def _table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    return (["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+            + ["| " + " | ".join(r) + " |" for r in rows])
+
+
 def to_markdown(board: Leaderboard, command: str | None = None) -> str:
-    """The leaderboard page: the ranked table, what its columns mean and its sources."""
+    """The leaderboard page: the ranked deployable controllers, the reference bounds apart,
+    what the columns mean and the sources."""
     b = board.benchmark
     suites = list(b["suites"])
+    plural = "s" * (len(suites) != 1)
     lines = ["# Leaderboard", ""]
     if command:
         lines += [f"Written by `{command}` from the benchmark's results files.", ""]
-    lines += [f"Every controller on the held-out benchmark (docs/benchmark.md): {len(suites)} "
-              f"suites ({', '.join(suites)}) x {b['cases']} distinct cases, seed space "
-              f"{b['entropy']}. Ranked by success on the feasible cases over all suites, then by "
-              "the stop distance against the oracle's (shorter first). docs/controllers.md shows "
-              "how to add a controller of your own.", "",
-              "| rank | controller | observes | success (feasible) [95 % CI] | stop vs oracle "
-              "[95 % CI] | lock-ups (feasible) | source |",
-              "|---|---|---|---|---|---|---|"]
-    for r, e in board.ranked:
-        name = f"{e.controller} (reference)" if e.controller == REFERENCE else e.controller
-        stop = _pct(e.stop_vs_oracle, True) + (_ci(e.stop_ci, True)
-                                               if e.stop_vs_oracle is not None else "")
-        success = _pct(e.success) + (_ci(e.success_ci) if e.success is not None else "")
-        lines.append(f"| {r} | {name} | {_observes(e)} | {success} | {stop} | "
-                     f"{e.lockups} of {e.feasible_cases} | [{e.source + 1}] |")
+    lines += [f"Every controller on the held-out benchmark (docs/benchmark.md), version "
+              f"{b['benchmark_version']}: {len(suites)} suite{plural} ({', '.join(suites)}) x "
+              f"{b['cases']} distinct cases, seed space {b['entropy']}. Deployable controllers "
+              "are ranked by success on the feasible cases over all suites, then by the stop "
+              "distance against the oracle's (shorter first); the privileged ones are reference "
+              "bounds, listed apart below. docs/controllers.md shows how to add a controller of "
+              "your own.", ""]
+    if board.note:
+        lines += [board.note, ""]
+    lines += _table(("rank",) + COLUMNS, [[str(r), *_row(e)] for r, e in board.ranked])
+    if board.bounds:
+        lines += ["", "Reference bounds: controllers that read what no locomotive measures, not "
+                  "ranked.", ""]
+        lines += _table(COLUMNS, [_row(e) for e in board.bounds])
     lines += ["",
               "*Observes*: `sensors` is what a locomotive measures (wheel speeds, a noisy "
               "ground-speed sensor, an accelerometer, torques, magnet state, odometry, slope, "
@@ -211,15 +307,16 @@ def to_markdown(board: Leaderboard, command: str | None = None) -> str:
     for i, s in enumerate(board.sources):
         how = f"`{s.command}`" if s.command else "command not recorded"
         cpu = f", on {s.cpu}" if s.cpu else ""
-        lines.append(f"{i + 1}. `{s.path}`: {how}{cpu}")
+        shipped = " (the reference shipped with minebrake)" if s.shipped else ""
+        lines.append(f"{i + 1}. `{s.path}`{shipped}: {how}{cpu}")
     if board.skipped:
-        lines += ["", "Ranked from an earlier file and skipped here: "
+        lines += ["", "Listed from an earlier file and skipped here: "
                   + ", ".join(board.skipped) + "."]
     return "\n".join(lines) + "\n"
 
 
 def write(paths: Sequence[str | os.PathLike], out: str | os.PathLike,
-          command: str | None = None) -> tuple[Leaderboard, Path]:
+          command: str | None = None, with_references: bool = True) -> tuple[Leaderboard, Path]:
     """Build the leaderboard of `paths` and write its page to `out` (atomic)."""
-    board = build(paths)
+    board = build(paths, with_references)
     return board, atomic_write(out, to_markdown(board, command))

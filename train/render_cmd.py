@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from typing import Any
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -31,6 +32,34 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def failure_reasons(rec: Any) -> list[str]:
+    """Why an episode is no success (envs.rules.is_success: stopped, within 40 m, no wheel
+    ever locked), one phrase per broken rule; empty for a success."""
+    from envs.rules import BRAKING_PATH_LIMIT_M
+
+    if rec.success:
+        return []
+    reasons = []
+    if rec.wheel_lock:
+        share = rec.lock_time_s / max(rec.steps * rec.dt, 1e-12)
+        reasons.append(f"a wheel locked ({100 * share:.0f} % of the episode, "
+                       f"{rec.lock_time_s:.1f} s)")
+    if rec.stop_distance_m is not None:
+        if rec.stop_distance_m > BRAKING_PATH_LIMIT_M:
+            reasons.append(f"it stopped {rec.stop_distance_m - BRAKING_PATH_LIMIT_M:.1f} m past "
+                           f"the {BRAKING_PATH_LIMIT_M:g} m limit")
+    elif rec.end_reason == "overshoot":
+        reasons.append(f"it ran on to {rec.distance_m:.1f} m, past the {BRAKING_PATH_LIMIT_M:g} m "
+                       "limit and its margin, without stopping")
+    elif rec.end_reason == "runaway":
+        reasons.append("it ran away (its speed rose past the runaway margin above its initial "
+                       "speed)")
+    else:
+        reasons.append(f"it had not stopped at the {rec.steps * rec.dt:.0f} s time limit "
+                       f"({rec.distance_m:.1f} m)")
+    return reasons
+
+
 def run(args: argparse.Namespace) -> int:
     from .animation import render_episode
     from .files import check_out_file
@@ -47,14 +76,16 @@ def run(args: argparse.Namespace) -> int:
     summary = {"policy": rec.policy, "scenario": rec.scenario, "seed": rec.seed,
                "steps": rec.steps, "frames": len(rec.frames), "success": rec.success,
                "stop_distance_m": rec.stop_distance_m, "distance_m": rec.distance_m,
-               "out": str(path)}
+               "wheel_lock": rec.wheel_lock, "lock_time_s": rec.lock_time_s,
+               "failure_reasons": failure_reasons(rec), "out": str(path)}
     if args.json:
         print(json.dumps(summary))
     else:
         stop = (f"stopped at {rec.stop_distance_m:.1f} m" if rec.stop_distance_m is not None
                 else f"did not stop ({rec.distance_m:.1f} m)")
-        print(f"{rec.policy} on {rec.scenario} (seed {rec.seed}): {stop}, "
-              f"{'success' if rec.success else 'no success'}; {len(rec.frames)} frames "
-              f"of {rec.steps} steps")
+        outcome = "success" if rec.success else "no success: " + "; ".join(summary[
+            "failure_reasons"])
+        print(f"{rec.policy} on {rec.scenario} (seed {rec.seed}): {stop}, {outcome}; "
+              f"{len(rec.frames)} frames of {rec.steps} steps")
         print(f"animation  {path}")
     return 0
