@@ -320,7 +320,7 @@ except ImportError:  # the rl extra is not installed: the controller cannot be t
 class SetpointVecEnv(VecEnvWrapper):  # type: ignore[misc,valid-type]
     """An SB3 VecEnv whose actions are per-axle slip targets (see the module doc).
 
-    Wraps a VecEnv of MineTrainBraking-v1 with ``observation="sensors"`` and
+    Wraps a VecEnv of MineTrainBraking-v2 with ``observation="sensors"`` and
     ``per_axle=True`` (:data:`ENV_KWARGS`); observations are the stacked features."""
 
     def __init__(self, venv: Any, stack: int = STACK,
