@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from gymnasium.utils import seeding
 
-from envs.config import DEFAULT_RANDOMIZATION, sample_config
+from envs.config import DEFAULT_RANDOMIZATION, EnvConfig, sample_config
 from envs.physics.params import RAIL_CONDITIONS
 from envs.scenarios import RAILS
 from train import benchmark as B
@@ -129,6 +129,94 @@ def test_the_sensors_suite_draws_noise_and_a_bias_per_case():
         assert 0.002 <= c.env_kwargs["sensor_noise"] <= 0.01
         assert -0.03 <= c.env_kwargs["speed_sensor_bias"] <= 0.03
     assert len({c.env_kwargs["speed_sensor_bias"] for c in cases}) == 100
+
+
+def test_the_faults_suite_draws_every_fault_type_slow_and_fast():
+    from train.benchmark.fault_space import available_types, label_of
+
+    cases = B.make_cases("faults", 100)
+    assert all(len(c.faults) == 1 for c in cases)
+    assert {label_of(c.faults[0]) for c in cases} == {t.label for t in available_types()}
+    speed_drifts = [abs(f["rate"]) for c in cases for f in c.faults
+                    if f["kind"] == "drift" and f.get("channel") in ("speed",) + tuple(
+                        f"wheel_speed_{w}" for w in ("11", "12", "21", "22"))]
+    assert speed_drifts and min(speed_drifts) < 0.05 and max(speed_drifts) > 0.1
+    for c in cases:
+        (f,) = c.faults
+        assert B.FAULT_START_S[0] <= f["start_s"] <= B.FAULT_START_S[1]
+        EnvConfig(scenario=c.config, observation="sensors", **c.env_kwargs)  # accepted
+
+
+def test_the_fault_sweep_is_every_type_target_start_and_level_on_fixed_trains():
+    from collections import Counter
+
+    from envs.scenarios import make_scenario
+    from train.benchmark.fault_space import (
+        SWEEP_STARTS_S,
+        available_types,
+        fault_spec,
+        label_of,
+    )
+
+    cases = B.make_cases("fault-sweep", 1)  # a fixed grid: the count does not apply
+    trains = [make_scenario(t).config() for t in B.SWEEP_TRAINS]
+    assert all(c.config in trains for c in cases)
+    got = Counter(json.dumps(c.faults[0], sort_keys=True) for c in cases)
+    for ft in available_types():
+        mine = [c for c in cases if label_of(c.faults[0]) == ft.label]
+        assert len(mine) >= 36, ft.label  # the trains are feasible: 30 feasible cases and more
+        n_trains = len({trains.index(c.config) for c in mine})
+        assert n_trains >= 3
+        want = [json.dumps(fault_spec(ft, t, s, dict(lv))[1], sort_keys=True)
+                for t in ft.targets for s in SWEEP_STARTS_S for lv in ft.sweep_levels(t)]
+        assert len(mine) == len(want) * n_trains
+        assert all(got[w] == n_trains for w in want), ft.label
+    twins = [c for c in B.suite_cases(["fault-sweep"]) if c.twin]
+    assert len(twins) == len(B.SWEEP_TRAINS)  # one per train, shared by its cases
+
+
+def test_the_sweep_trains_are_feasible():
+    from agents.baselines import feasible
+    from envs.scenarios import make_scenario
+
+    assert all(feasible(make_scenario(t)) for t in B.SWEEP_TRAINS)
+
+
+def test_double_faults_are_two_independent_faults_on_different_targets():
+    from train.benchmark.fault_space import fault_targets
+
+    cases = B.make_cases("double-faults", 50)
+    for c in cases:
+        a, b = c.faults
+        assert not fault_targets(a) & fault_targets(b)
+    assert len({c.faults[0]["start_s"] for c in cases}) == 50
+
+
+def test_each_fault_case_has_a_fault_free_twin():
+    cases = B.suite_cases(["random", "faults"], 5)
+    faulty = [c for c in cases if c.faults]
+    twins = {c.id: c for c in cases if c.twin}
+    assert len(faulty) == 5 and len(twins) == 5 and len(cases) == 15
+    for c in faulty:
+        t = twins[c.twin_id]
+        assert (t.config, t.seed, t.faults) == (c.config, c.seed, [])
+    assert all(c.twin_id == "" for c in cases if c.suite == "random")
+
+
+def test_a_cases_file_reruns_its_cases_exactly(tmp_path):
+    cases = B.make_cases("faults", 3) + B.make_cases("random", 2)
+    path = B.save_cases(cases, tmp_path / "c.json", {"by": "test"})
+    back = B.make_cases(f"file:{path}", 1)
+    assert [(c.id, c.config, c.env_kwargs, c.seed) for c in back] == \
+        [(c.id, c.config, c.env_kwargs, c.seed) for c in cases]
+    (tmp_path / "bad.json").write_text('{"format": "minebrake-cases", "cases": [{"suite": "x"}]}')
+    with pytest.raises(ValueError, match="bad.json: case 0 lacks index, config, env_kwargs, seed"):
+        B.check_suites([f"file:{tmp_path / 'bad.json'}"])
+    (tmp_path / "other.json").write_text("{}")
+    with pytest.raises(ValueError, match="other.json: not a cases file"):
+        B.load_cases(tmp_path / "other.json")
+    with pytest.raises(FileNotFoundError):
+        B.load_cases(tmp_path / "none.json")
 
 
 def test_a_suite_the_env_cannot_run_yet_is_a_clear_error(monkeypatch):
@@ -252,11 +340,13 @@ def test_a_tiny_run_reports_what_its_episodes_say(tmp_path):
     report = json.loads(res.stdout)
     out = tmp_path / "b"
     assert {p.name for p in out.iterdir()} == {"results.md", "results.csv", "results.json",
-                                                "episodes.csv", "paired_stop.png"}
-    assert json.loads((out / "results.json").read_text()) == report
+                                                "episodes.csv", "paired_stop.png",
+                                                "per_kind.csv"}  # faults has fault types
+    assert json.loads((out / "results.json").read_text())["results"] == report["results"]
     assert report["meta"]["machine"]["cpu"] == cpu_model()  # where the figures were measured
     with open(out / "episodes.csv") as fh:
         eps = list(csv.DictReader(fh))
+    eps = [e for e in eps if e["twin"] == "False"]  # the faults suite's twins beside
     assert len(eps) == len(suites) * 2 * 2 and len({e["case"] for e in eps}) == len(suites) * 2
     for case in {e["case"] for e in eps}:  # feasibility is one value per case
         assert len({e["feasible"] for e in eps if e["case"] == case}) == 1

@@ -14,7 +14,15 @@ from typing import Any, Callable, Sequence
 
 from envs.scenarios import make_scenario
 
-from .cases import DEFAULT_CASES, REFERENCE, SUITES, Case, check_suites, make_cases
+from .cases import (
+    DEFAULT_CASES,
+    REFERENCE,
+    SUITES,
+    Case,
+    check_suites,
+    make_cases,
+    suite_cases,
+)
 
 DEFAULT_POLICIES = ("slip", "slip-bare", "oracle", "default", "default-bare", "best-fixed+magnet")
 
@@ -42,11 +50,26 @@ def _rail_text(rail: Any) -> str:
     return " ".join(f"{k}={float(v):.3f}" for k, v in sorted(rail.items()))
 
 
+def _targets_text(f: dict[str, Any]) -> str:
+    if "target" in f:
+        return str(f["target"])
+    ch = f.get("channels") or f["channel"]
+    return "+".join(ch) if isinstance(ch, (list, tuple)) else str(ch)
+
+
 def case_columns(case: Case) -> dict[str, Any]:
-    """The case's fields for the per-case table."""
+    """The case's fields for the per-case table. Its faults: ``fault_kind`` (the fault type's
+    report row, `fault_space.label_of`; two faults joined by " + "), ``fault_channel`` (the
+    channels or the actuator), ``fault_start_s`` (the earliest start), ``fault_class``
+    (sensor, actuator or double; blank without a fault), ``faults`` (JSON); ``twin`` (a
+    fault-free twin, run to compare against) and ``twin_case`` (a fault case's twin)."""
+    from .fault_space import label_of
+
     c = case.config
     sections = c.get("rail_sections") or []
-    fault = (case.env_kwargs.get("sensor_faults") or [{}])[0]
+    faults = case.faults
+    cls = "" if not faults else "double" if len(faults) > 1 else (
+        "actuator" if "target" in faults[0] else "sensor")
     return {"suite": case.suite, "case": case.id, "mass_t": c["mass_t"],
             "slope_permille": c["slope_permille"], "speed_m_s": c["speed_m_s"],
             "rail": _rail_text(c["rail"]), "device_available": c["device_available"],
@@ -56,58 +79,181 @@ def case_columns(case: Case) -> dict[str, Any]:
             "speed_sensor_bias": case.env_kwargs.get("speed_sensor_bias", ""),
             "sensors": json.dumps(case.env_kwargs["sensors"]) if "sensors" in case.env_kwargs
             else "",
-            "fault_channel": fault.get("channel", ""), "fault_kind": fault.get("kind", ""),
-            "fault_start_s": fault.get("start_s", ""),
+            "fault_channel": "; ".join(_targets_text(f) for f in faults),
+            "fault_kind": " + ".join(label_of(f) for f in faults),
+            "fault_start_s": min((float(f.get("start_s", 0.0)) for f in faults), default=""),
+            "fault_class": cls, "faults": json.dumps(faults) if faults else "",
+            "twin": case.twin, "twin_case": case.twin_id,
             "seed": case.seed}
 
 
 def _case_env_kwargs(policy: Any, case: Case) -> dict[str, Any]:
-    """The case's env settings for `policy`: a fault on a channel that the policy's
-    observation lacks (a privileged policy's) does not apply."""
+    """The case's env settings for `policy`: a sensor fault acts on the channels of it that
+    the policy's observation has (a privileged policy's lacks the wheel speeds); one on none
+    of them does not apply. Actuator faults act on the plant, for every policy."""
     from envs.observation import obs_names
 
     kw = dict(case.env_kwargs)
     if "sensor_faults" in kw:
         names = obs_names(dict(getattr(policy, "env_kwargs", {}) or {}).get("observation", "full"))
-        kw["sensor_faults"] = [f for f in kw["sensor_faults"] if f["channel"] in names] or None
+        kept = []
+        for f in kw["sensor_faults"]:
+            chans = fault_channels(f)
+            present = [c for c in chans if c in names]
+            if len(present) == len(chans):
+                kept.append(f)
+            elif present:
+                kept.append({**{k: v for k, v in f.items() if k != "channels"},
+                             "channel": present[0] if len(present) == 1 else present})
+        kw["sensor_faults"] = kept or None
     return kw
 
 
+def fault_channels(f: dict[str, Any]) -> list[str]:
+    """The sensor channels a sensor-fault dict acts on (a channel, a group or a list)."""
+    from envs.sensors import group_channels
+
+    return list(group_channels(f["channel"]))
+
+
+#: an isolation this long before a fault's start still counts as after it, s (the times are
+#: float32 control-step times)
+TIME_TOL_S = 1e-4
+
+
+def actuator_notices(diag: dict[str, Any]) -> dict[str, float]:
+    """The actuators the supervisor reported failing, with the time (s since the start): the
+    diagnostics' ``actuators`` entry, ``{target: {"t_s": ...}}``, where the supervisor has
+    one. The hook for an actuator monitor: without that entry nothing is noticed."""
+    return {str(k): float(v["t_s"]) for k, v in (diag.get("actuators") or {}).items()}
+
+
 def supervision_columns(case: Case, ep: Any) -> dict[str, Any]:
-    """What the episode says of the case's sensor fault and of the supervisor, if any: the
-    fault began (``fault_active``), the channels isolated (JSON), the faulty channel's
-    isolation after the fault's start (``detection_s``, blank if never), an isolation of a
-    healthy channel (``false_alarm``), the fallback and the safety timer's time."""
-    fault = (case.env_kwargs.get("sensor_faults") or [None])[0]
+    """What the episode says of the case's faults and of the supervisor, if any.
+
+    ``fault_active``: a fault had begun by the end. Each isolation of a channel at time t is
+    a detection (the channel is one a sensor fault acts on, and that fault began by t), a
+    false alarm (no fault had begun by t; in a fault-free case, every isolation) or a wrong
+    isolation (a fault had begun, but not on that channel: a healthy channel isolated).
+    ``isolated`` (JSON), ``detection_s`` (the earliest detection after its fault's start,
+    blank if none), ``false_alarm``, ``wrong_isolation``; for actuator faults
+    ``actuator_noticed`` (blank without one) and ``notice_s`` (:func:`actuator_notices`; a
+    notice of a healthy actuator is a wrong isolation, one before every start a false
+    alarm); ``fallback``, ``fallback_time_s`` (in the fallback until the end) and
+    ``timer_s`` (the safety timer's time)."""
+    from agents.slip import CONTROL_STEP_S
+
+    faults = case.faults
+    sensor = [f for f in faults if "channel" in f]
+    actuator = [f for f in faults if "target" in f]
+    t_end = ep.steps * CONTROL_STEP_S
+    first = min((float(f.get("start_s", 0.0)) for f in faults), default=math.inf)
     diag = ep.diagnostics
-    out: dict[str, Any] = {"fault_active": bool(ep.sensor_faults), "supervised": diag is not None,
-                           "isolated": "", "detection_s": "", "false_alarm": False,
-                           "fallback": False, "timer_s": ""}
+    out: dict[str, Any] = {
+        "fault_active": bool(ep.sensor_faults) or any(
+            float(f.get("start_s", 0.0)) <= t_end + TIME_TOL_S for f in actuator),
+        "supervised": diag is not None, "isolated": "", "detection_s": "",
+        "false_alarm": False, "wrong_isolation": False,
+        "actuator_noticed": False if actuator else "", "notice_s": "",
+        "fallback": False, "fallback_time_s": "", "timer_s": ""}
     if diag is None:
         return out
     iso = diag["isolated"]
     out["isolated"] = json.dumps(iso) if iso else ""
-    if fault is not None and fault["channel"] in iso:
-        out["detection_s"] = max(iso[fault["channel"]]["t_s"] - fault["start_s"], 0.0)
-    out["false_alarm"] = any(fault is None or c != fault["channel"] for c in iso)
+    detections = []
+    for c, v in iso.items():
+        t = float(v["t_s"])
+        if t < first - TIME_TOL_S:
+            out["false_alarm"] = True
+            continue
+        starts = [float(f.get("start_s", 0.0)) for f in sensor if c in fault_channels(f)]
+        began = [s for s in starts if s <= t + TIME_TOL_S]
+        if began:
+            detections.append(max(t - max(began), 0.0))
+        else:
+            out["wrong_isolation"] = True
+    if detections:
+        out["detection_s"] = min(detections)
+    notices = []
+    for target, t in actuator_notices(diag).items():
+        starts = [float(f.get("start_s", 0.0)) for f in actuator if f["target"] == target]
+        began = [s for s in starts if s <= t + TIME_TOL_S]
+        if t < first - TIME_TOL_S:
+            out["false_alarm"] = True
+        elif began:
+            notices.append(max(t - max(began), 0.0))
+        else:
+            out["wrong_isolation"] = True
+    if actuator and notices:
+        out["actuator_noticed"], out["notice_s"] = True, min(notices)
     out["fallback"] = diag["fallback_s"] is not None
+    if out["fallback"]:
+        out["fallback_time_s"] = max(t_end - float(diag["fallback_s"]), 0.0)
     out["timer_s"] = diag["timer_s"]
     return out
 
 
+#: the most cases of a suite that one task runs as one batch per policy (a suite of more
+#: runs in blocks of even size); fixed, so that a batch, and with it a torch policy's rounding,
+#: does not depend on the number of workers
+BLOCK_CASES = 25
+
+
+def _row(case: Case, label: str, feas: bool, ep: Any) -> dict[str, Any]:
+    """The per-case table's row of one episode."""
+    return {**case_columns(case), "policy": label, "feasible": feas,
+            "success": ep.success, "stopped": ep.stopped,
+            "stop_distance_m": ep.stop_distance_m, "distance_m": ep.distance_m,
+            "lock_time_share": ep.lock_time_share, "magnet_on_s": ep.magnet_on_s,
+            "peak_slip": ep.peak_slip, "steps": ep.steps,
+            "end_reason": ep.end_reason, **supervision_columns(case, ep)}
+
+
+def case_blocks(cases: Sequence[Case]) -> list[list[Case]]:
+    """`cases` in order, in blocks of one suite each of at most :data:`BLOCK_CASES` cases
+    (a suite's run of cases split into blocks of even size)."""
+    runs: list[list[Case]] = []
+    for case in cases:
+        if runs and runs[-1][0].suite == case.suite:
+            runs[-1].append(case)
+        else:
+            runs.append([case])
+    out = []
+    for run in runs:
+        k = math.ceil(len(run) / BLOCK_CASES)
+        bounds = [round(i * len(run) / k) for i in range(k + 1)]
+        out.extend(run[a:b] for a, b in zip(bounds, bounds[1:]))
+    return out
+
+
 def run_cases(task: tuple[Any, ...]) -> list[dict[str, Any]]:
-    """Every policy on every case of the task ``(policies, cases[, import_roots])``: one row
-    per episode. The import roots (`agents.loading.import_roots`) go on sys.path first, so
-    that a worker process finds the custom controllers' modules."""
+    """Every policy on every case of the task ``(policies, cases[, import_roots[, batched]])``:
+    one row per episode, ordered by case and policy. The import roots
+    (`agents.loading.import_roots`) go on sys.path first, so that a worker process finds the
+    custom controllers' modules. `batched` (default True): each policy's episodes of the
+    task as the rows of batched envs (`train.batched.run_episodes`); False: one case at a
+    time on a single env (the reference; the same episodes)."""
     from agents.baselines import feasible
     from agents.custom import add_import_roots
 
+    from ..batched import Job, run_episodes
     from ..evaluation import _policy_env_kwargs, make_env, run_episode
 
     add_import_roots(task[2] if len(task) > 2 else ())
+    batched = bool(task[3]) if len(task) > 3 else True
     specs = [p.restore() if isinstance(p, PickledPolicy) else p for p in task[0]]
     cases = task[1]
     rows = []
+    if batched:
+        runs = []
+        for spec in specs:
+            policy, label = load(spec)
+            jobs = [Job(c.config, c.seed, c.id, _case_env_kwargs(policy, c)) for c in cases]
+            runs.append((label, run_episodes(policy, jobs, label)))
+        for i, case in enumerate(cases):
+            feas = bool(feasible(make_scenario(case.config)))  # cached by the episodes
+            rows.extend(_row(case, label, feas, eps[i]) for label, eps in runs)
+        return rows
     for case in cases:
         feas = bool(feasible(make_scenario(case.config)))  # once per case (then cached)
         for spec in specs:
@@ -118,12 +264,7 @@ def run_cases(task: tuple[Any, ...]) -> list[dict[str, Any]]:
                 ep, _ = run_episode(policy, env, case.seed, case.id, label)
             finally:
                 env.close()
-            rows.append({**case_columns(case), "policy": label, "feasible": feas,
-                         "success": ep.success, "stopped": ep.stopped,
-                         "stop_distance_m": ep.stop_distance_m, "distance_m": ep.distance_m,
-                         "lock_time_share": ep.lock_time_share, "magnet_on_s": ep.magnet_on_s,
-                         "peak_slip": ep.peak_slip, "steps": ep.steps,
-                         "end_reason": ep.end_reason, **supervision_columns(case, ep)})
+            rows.append(_row(case, label, feas, ep))
     return rows
 
 
@@ -185,9 +326,15 @@ def pickled(policies: Sequence[Any]) -> list[Any]:
 
 def run_benchmark(policies: Sequence[Any], suites: Sequence[str] = SUITES,
                   cases: int = DEFAULT_CASES, workers: int = 2, backend: str = "process",
-                  progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
+                  progress: Callable[[int, int], None] | None = None,
+                  batched: bool = True) -> list[dict[str, Any]]:
     """Every policy (and the oracle) on every case of `suites`: one row per episode,
     ordered by suite, case and policy. Results do not depend on `workers` or `backend`.
+
+    `batched` (default): a task runs a block of a suite's cases (:func:`case_blocks`), each
+    policy's episodes of it as the rows of one batched env (`train.batched`); False: the
+    one-case path, each episode on a single env (the reference: the same episodes, bit for
+    bit for the compiled controllers, to float rounding for a torch policy).
 
     A policy is a spec (`agents.loading.parse_spec`, ``package.module:attr`` included) or a
     controller object (docs/controllers.md). With more than one worker process an object is
@@ -205,9 +352,13 @@ def run_benchmark(policies: Sequence[Any], suites: Sequence[str] = SUITES,
         raise ValueError(f"workers must be a positive int, got {workers!r}")
     roots = import_roots(specs)
     send = specs if workers == 1 and backend == "process" else pickled(specs)
-    all_cases = [c for s in suites for c in make_cases(s, cases)]
-    chunk = max(1, math.ceil(len(all_cases) / (4 * workers)))
-    tasks = [(send, all_cases[i:i + chunk], roots) for i in range(0, len(all_cases), chunk)]
+    all_cases = suite_cases(suites, cases)  # with the fault cases' twins
+    if batched:
+        tasks = [(send, block, roots, True) for block in case_blocks(all_cases)]
+    else:
+        chunk = max(1, math.ceil(len(all_cases) / (4 * workers)))
+        tasks = [(send, all_cases[i:i + chunk], roots, False)
+                 for i in range(0, len(all_cases), chunk)]
     if workers == 1 and backend == "process":
         results = []
         for task in tasks:
