@@ -203,6 +203,13 @@ def test_each_fault_case_has_a_fault_free_twin():
     assert all(c.twin_id == "" for c in cases if c.suite == "random")
 
 
+def test_the_checked_in_regression_cases_load_and_the_env_takes_them():
+    cases = B.load_cases(REPO / "train" / "benchmark" / "regression_cases.json")
+    assert cases and all(c.suite == "regression" and len(c.faults) == 1 for c in cases)
+    for c in cases:
+        EnvConfig(scenario=c.config, observation="sensors", **c.env_kwargs)
+
+
 def test_a_cases_file_reruns_its_cases_exactly(tmp_path):
     cases = B.make_cases("faults", 3) + B.make_cases("random", 2)
     path = B.save_cases(cases, tmp_path / "c.json", {"by": "test"})

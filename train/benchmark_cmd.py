@@ -31,7 +31,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "your own, docs/controllers.md), as for evaluate (repeatable; default: "
                         f"{' '.join(DEFAULT_POLICIES)}); the oracle always runs as the reference")
     p.add_argument("--suites", nargs="+", default=None, metavar="SUITE",
-                   help=f"suites to run (default: all of {' '.join(SUITES)})")
+                   help=f"suites to run (default: all of {' '.join(SUITES)}; opt-in: "
+                        "fault-sweep double-faults)")
+    p.add_argument("--cases-file", action="append", default=None, metavar="FILE",
+                   help="also run the cases of a cases file exactly (as minebrake falsify "
+                        "writes them; repeatable); with no --suites, only those")
     p.add_argument("--cases", default=str(DEFAULT_CASES), help="distinct cases per suite")
     p.add_argument("--workers", default="2", help="worker processes")
     p.add_argument("--backend", choices=BACKENDS, default="process",
@@ -60,7 +64,9 @@ def run(args: argparse.Namespace) -> int:
 
     cases = _count("--cases", args.cases)
     workers = _count("--workers", args.workers)
-    suites = check_suites([s for arg in (args.suites or SUITES) for s in arg.split(",") if s])
+    files = [f"file:{f}" for f in args.cases_file or []]
+    named = args.suites or ([] if files else SUITES)
+    suites = check_suites([s for arg in named for s in arg.split(",") if s] + files)
     specs = with_reference(args.policy or list(DEFAULT_POLICIES))
     for spec in specs:  # a bad --policy fails now, before any work
         load(spec)

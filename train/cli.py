@@ -29,6 +29,7 @@ COMMANDS = [
     "train.tune_cmd",
     "train.leaderboard_cmd",
     "train.render_cmd",
+    "train.falsify_cmd",
 ]
 
 
