@@ -71,9 +71,11 @@ SETTINGS: dict[str, tuple[float, str, str]] = {
     "above_m_s": (0.3, "m/s", "a wheel faster than the reference speed by this ..."),
     "above_share": (0.12, "1", "... plus this share of it ..."),
     "above_samples": (3, "1", "... for this many samples is faulty"),
-    "echo_samples": (4, "1", "a ground speed of 0 for this many samples while the reference and "
-                     "the fastest wheel exceed its minimum speed by 0.25 m/s (plus two updates "
-                     "of a radar slower than the control step) is dead"),
+    "echo_samples": (5, "1", "a ground speed of 0 for this many updates in a row (at the "
+                     "update period measured from its readings) while the reference and the "
+                     "fastest wheel exceed its minimum speed by 0.25 m/s is dead"),
+    "radar_noisy_m_s": (0.15, "m/s", "the RMS of the ground speed's updates less the speed "
+                        "the reference carries (a 1 s mean) above this: the radar is noisy"),
     "jump_m_s": (0.3, "m/s", "a ground speed this far ..."),
     "jump_share": (0.1, "1", "... or this share from the speed the accelerometer carries ..."),
     "jump_samples": (3, "1", "... this many samples in a row (the wheels disagreeing) is faulty"),
@@ -106,13 +108,13 @@ _IX = {name: i for i, name in enumerate(SETTINGS)}  # a setting's slot in a para
 (P_MOVE, P_FREEZE, P_ZERO, P_PARTNER, P_PAIR, P_PAIRSH, P_PAIRN, P_PNOISE, P_ABOVE, P_ABOVESH,
  P_ABOVEN, P_ECHON, P_JUMP, P_JUMPSH, P_JUMPN, P_IDLE, P_IDLEV, P_IDLESL, P_KREF, P_KDOWN,
  P_BIASW, P_GDECAY, P_GLIMIT, P_ACC, P_ACCN, P_TQ, P_TQSH, P_TQN, P_FLOOR, P_TIMER, P_TIMERV,
- P_CAL) = (_IX[k] for k in (
+ P_CAL, P_RNOISY) = (_IX[k] for k in (
     "move_speed_m_s", "freeze_repeats", "zero_m_s", "partner_m_s", "pair_m_s", "pair_share",
     "pair_samples", "pair_noise_m_s", "above_m_s", "above_share", "above_samples",
     "echo_samples", "jump_m_s", "jump_share", "jump_samples", "idle_share", "idle_m_s",
     "idle_slip", "reference_gain", "pull_down", "bias_rate", "glitch_decay", "glitch_limit",
     "accel_m_s2", "accel_samples", "torque_nm", "torque_share", "torque_samples", "floor_share",
-    "timer_s", "timer_speed_m_s", "calibrate_below_nm"))
+    "timer_s", "timer_speed_m_s", "calibrate_below_nm", "radar_noisy_m_s"))
 # then what bind() reads off the env (the control step, the torque range), the drive's nominal
 # dynamics and the sensors' datasheet (DATASHEET)
 (P_DT, P_MAXTQ, P_TAU, P_RISE, P_RELEASE, P_RMIN, P_LAT, P_RPERIOD, P_RNOISE, P_WNOISE,
@@ -140,7 +142,11 @@ S_DVAR = S_PREVPHYS + NSC  # 2: mean square change of each axle's reading differ
 S_WVAR = S_DVAR + 2  # 4: mean square change of each wheel's reading
 S_IDLE_T, S_WMAX = S_WVAR + 4, S_WVAR + 5  # time both torques have been low; the fastest wheel
 S_ABIAS = S_WVAR + 6  # the accelerometer's bias estimate
-NS = S_WVAR + 7
+# the radar's update period as measured: the current run of one repeated reading, and the
+# longest run seen (samples), at most the nominal slowest update's
+S_RRUN, S_RHOLDS = S_WVAR + 7, S_WVAR + 8
+S_RVAR = S_WVAR + 9  # mean square of the radar's updates less the carried speed
+NS = S_WVAR + 10
 
 _OBS = {n: i for i, n in enumerate(SENSOR_OBS_NAMES)}
 #: the observation index and scale of each sensor channel
@@ -208,6 +214,7 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
                 s[S_PREV + c] = obs[b, OBS_INDEX[c]]
                 s[S_PREVPHYS + c] = r[c]
             s[S_TIME] = obs[b, I_TIME] * 60.0
+            s[S_RVAR] = P[P_RNOISE] ** 2
             continue
         s[S_TIME] = obs[b, I_TIME] * 60.0
         for i in range(2):  # the modelled torque: the drive's answer to the last command
@@ -234,10 +241,15 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
                 s[S_REP + c] += 1.0
             else:
                 s[S_REP + c] = 0.0
-            s[S_PREV + c] = raw
             # the radar holds its reading between updates: that many repeats are no news
-            holds = math.ceil(P[P_RPERIOD] / dt - 1e-9) - 1.0 if c == RADAR else 0.0
-            if s[S_REP + c] >= P[P_FREEZE] + max(holds, 0.0):
+            holds = 0.0
+            if c == RADAR:
+                s[S_RRUN] = s[S_RRUN] + 1.0 if raw != 0.0 and raw == s[S_PREV + c] else 0.0
+                cap = max(math.ceil(P[P_RPERIOD] / dt - 1e-9) - 1.0, 0.0)
+                s[S_RHOLDS] = min(max(s[S_RHOLDS], s[S_RRUN]), cap)
+                holds = s[S_RHOLDS]
+            s[S_PREV + c] = raw
+            if s[S_REP + c] >= P[P_FREEZE] + holds:
                 _isolate(s, c, R_FROZEN)
         # 2. wheels: at rest beside a turning partner; apart from the partner; above the train
         for k in range(4):
@@ -313,8 +325,8 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
         if iso[RADAR] == 0.0:
             if r[RADAR] == 0.0 and min(v_pred, w_max) > P[P_RMIN] + 0.25:  # no echo at speed
                 s[S_ECHON] += 1.0
-                holds = max(math.ceil(P[P_RPERIOD] / dt - 1e-9) - 1.0, 0.0)
-                if s[S_ECHON] >= P[P_ECHON] + 2.0 * holds:
+                # that many updates in a row (a dropout is one), at the period measured
+                if s[S_ECHON] >= P[P_ECHON] * (s[S_RHOLDS] + 1.0):
                     _isolate(s, RADAR, R_NOECHO)
             elif held:  # no update since the last sample: neither news nor evidence
                 s[S_ECHON] = 0.0
@@ -324,6 +336,11 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
                 tol = max(P[P_JUMP], P[P_JUMPSH] * v_pred) + 3.0 * P[P_RNOISE] \
                     + (P[P_RPERIOD] + P[P_LAT]) * max(abs(a_use), 0.3)
                 wheels_agree = w_max >= 0.0 and abs(r[RADAR] - w_max) <= tol
+                if r[RADAR] > 0.0 and moving:  # a noisy radar: the RMS of its innovations
+                    d = r[RADAR] - v_pred
+                    s[S_RVAR] += 0.2 * (d * d - s[S_RVAR])
+                    if s[S_TIME] > 1.0 and s[S_RVAR] > P[P_RNOISY] ** 2:
+                        _isolate(s, RADAR, R_NOISY)
                 if abs(r[RADAR] - v_pred) > tol and not wheels_agree and moving:
                     s[S_JUMPN] += 1.0
                     _glitch(s, RADAR, P)
@@ -395,12 +412,15 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
         else:
             s[S_ACCN] = 0.0
         # 6. the torque feedback against the drive's model, read with the sensor's latency
+        # (any latency from 0 to the nominal largest: the expected torque is an interval)
         lam = min(P[P_LAT] / dt, 1.0)
         for i in range(2):
             c = TQ + i
             if iso[c] > 0.0:
                 continue
-            expect = (1.0 - lam) * s[S_THAT + i] + lam * s[S_THAT_PREV + i]
+            e0 = s[S_THAT + i]
+            e1 = (1.0 - lam) * s[S_THAT + i] + lam * s[S_THAT_PREV + i]
+            expect = min(max(r[c], min(e0, e1)), max(e0, e1))
             if abs(r[c] - expect) > max(P[P_TQ], P[P_TQSH] * expect):
                 s[S_TQN + i] += 1.0
                 reject[c] = True
@@ -498,24 +518,30 @@ def check_settings(settings: Mapping[str, float] | None) -> dict[str, float]:
     return out
 
 
-#: the sensors as the supervisor knows them: the datasheet value (the `default`) of each
-#: `envs.sensors.SENSOR_PARAMETERS` entry. A type-approved unit is configured once for the
-#: whole range of sensors it is fitted with, never with one case's draws.
+#: the sensors' datasheet: the value (the `default`) of each `envs.sensors.SENSOR_PARAMETERS`
+#: entry.
 DATASHEET: dict[str, float] = {k: float(p.default) for k, p in SENSOR_PARAMETERS.items()}
+#: the sensors as the supervisor is configured for them: the worse end of each parameter's
+#: typical range (the slowest radar update, the largest latency and noise, the highest radar
+#: minimum speed the type allows). A type-approved unit is configured once for the whole range
+#: of sensors it may be fitted with, never with one case's draws.
+NOMINAL: dict[str, float] = {
+    k: float(p.typical[1] if p.harsh == "hi" else p.typical[0])
+    for k, p in SENSOR_PARAMETERS.items()}
 
 
 def sensor_parameters() -> np.ndarray:
-    """What the checks know of the sensors fitted (:data:`DATASHEET`), in the layout of a
+    """What the checks know of the sensors fitted (:data:`NOMINAL`), in the layout of a
     parameter row from P_RMIN on: the radar's minimum speed, the latency, the radar's update
     period and noise, the wheels' noise and jitter, and which channels are noisy (only a
-    noisy channel can be caught frozen)."""
-    d = DATASHEET
+    noisy channel can be caught frozen: the datasheet's noise, :data:`DATASHEET`)."""
+    d, n = DATASHEET, NOMINAL
     noise = {"wheel": d["wheel_noise_m_s"] + d["wheel_jitter"], "speed": d["radar_noise_m_s"],
              "decel": d["accel_noise_m_s2"], "torque": d["torque_noise_nm"]}
     flags = [1.0 if noise["wheel" if c.startswith("wheel") else c.split("_")[0]] > 0.0 else 0.0
              for c in SENSOR_CHANNELS]
-    return np.array([d["radar_min_speed_m_s"], d["latency_s"], d["radar_period_s"],
-                     d["radar_noise_m_s"], d["wheel_noise_m_s"], d["wheel_jitter"], *flags])
+    return np.array([n["radar_min_speed_m_s"], n["latency_s"], n["radar_period_s"],
+                     n["radar_noise_m_s"], n["wheel_noise_m_s"], n["wheel_jitter"], *flags])
 
 
 class SupervisorCore:

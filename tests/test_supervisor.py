@@ -247,13 +247,59 @@ def test_the_supervisor_is_configured_from_the_datasheet_whatever_the_cases_sens
         sup.predict(obs, episode_start=np.array([True]))
         np.testing.assert_array_equal(sup.core.P, datasheet[None])
         env.close()
-    d = {k: p.default for k, p in SENSOR_PARAMETERS.items()}
-    assert datasheet[SV.P_RPERIOD] == d["radar_period_s"]
-    assert datasheet[SV.P_LAT] == d["latency_s"]
-    assert datasheet[SV.P_RMIN] == d["radar_min_speed_m_s"]
-    assert datasheet[SV.P_RNOISE] == d["radar_noise_m_s"]
-    assert datasheet[SV.P_WNOISE] == d["wheel_noise_m_s"]
+    # the type's range: the slowest radar, the largest latency and noise it allows
+    worst = {k: (p.typical[1] if p.harsh == "hi" else p.typical[0])
+             for k, p in SENSOR_PARAMETERS.items()}
+    assert datasheet[SV.P_RPERIOD] == worst["radar_period_s"] == 0.2
+    assert datasheet[SV.P_LAT] == worst["latency_s"]
+    assert datasheet[SV.P_RMIN] == worst["radar_min_speed_m_s"]
+    assert datasheet[SV.P_RNOISE] == worst["radar_noise_m_s"]
+    assert datasheet[SV.P_WNOISE] == worst["wheel_noise_m_s"]
     assert np.all(datasheet[SV.P_FREEZE_ON:] == 1.0)  # every channel of the datasheet is noisy
+
+
+def _radar_at_period(period_steps: int, stuck_from: float | None = None, n: int = 40
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """A healthy stream whose radar updates every `period_steps` control steps (held
+    between), frozen from `stuck_from` on."""
+    readings, t = _stream(n=n)
+    r = readings.copy()
+    for j in range(n):
+        r[j, 4] = readings[j - j % period_steps, 4]
+    if stuck_from is not None:
+        on = t >= stuck_from
+        r[on, 4] = r[int(np.argmax(on)) - 1, 4]
+    return r, t
+
+
+def test_the_radars_update_period_is_measured_from_its_readings():
+    """A radar updating every other step (0.2 s, the type's slowest) repeats each reading
+    once: no false alarm; frozen from 1 s, it and a radar updating every step are isolated
+    within 0.5 s."""
+    slow, t = _radar_at_period(2)
+    sup, _ = _supervise(_observations(slow, t))
+    assert sup.diagnostics()["isolated"] == {}
+    delays = {}
+    for steps in (1, 2):
+        r, t = _radar_at_period(steps, stuck_from=1.0)
+        sup, _ = _supervise(_observations(r, t))
+        iso = sup.diagnostics()["isolated"]
+        assert list(iso) == ["speed"] and iso["speed"]["reason"] == "frozen", iso
+        delays[steps] = iso["speed"]["t_s"] - 1.0
+    assert all(0.0 <= d <= 0.5 + 1e-6 for d in delays.values()), delays
+
+
+def test_a_radar_dropout_of_two_updates_is_bridged_and_a_dead_radar_isolated():
+    readings, t = _radar_at_period(2)
+    gap = readings.copy()
+    gap[(t >= 2.0) & (t < 2.35), 4] = 0.0  # two updates lost
+    sup, _ = _supervise(_observations(gap, t))
+    assert sup.diagnostics()["isolated"] == {}
+    dead = readings.copy()
+    dead[t >= 2.0, 4] = 0.0
+    sup, _ = _supervise(_observations(dead, t))
+    iso = sup.diagnostics()["isolated"]
+    assert list(iso) == ["speed"] and iso["speed"]["reason"] == "no-echo", iso
 
 
 def test_the_training_loops_supervisor_is_configured_from_the_datasheet():
