@@ -99,7 +99,18 @@ SETTINGS: dict[str, tuple[float, str, str]] = {
     "floor_share": (0.5, "1", "the safety timer's floor: this share of the fallback torque; "
                     "held below it too long, an axle gets the fallback torque"),
     "timer_s": (2.0, "s", "the longest time an axle's torque may stay below the floor"),
-    "timer_speed_m_s": (0.5, "m/s", "the timer runs while the reference speed exceeds this"),
+    "timer_speed_m_s": (0.05, "m/s", "the timer runs while the reference speed exceeds this "
+                        "(standstill)"),
+    "timer_slide_m_s": (0.1, "m/s", "an axle whose wheels read this much ..."),
+    "timer_slide_share": (0.05, "1", "... plus this share of the reference below it slides: "
+                          "the timer neither counts nor restores torque on it"),
+    "creep_speed_m_s": (1.0, "m/s", "below this reference speed a train that slows by less "
+                        "than ..."),
+    "creep_decel_m_s2": (0.05, "m/s^2", "... this (the reference's 1 s slope) ..."),
+    "creep_s": (2.0, "s", "... for this long creeps: the creep guard raises a torque floor on "
+                "each rolling axle ..."),
+    "creep_ramp_nm_s": (300.0, "N m/s", "... at this rate, from the torque commanded, until "
+                        "the train slows again"),
     "calibrate_below_nm": (300.0, "N m", "the ground speed is calibrated on the wheels while "
                            "both torques are below this"),
 }
@@ -108,13 +119,16 @@ _IX = {name: i for i, name in enumerate(SETTINGS)}  # a setting's slot in a para
 (P_MOVE, P_FREEZE, P_ZERO, P_PARTNER, P_PAIR, P_PAIRSH, P_PAIRN, P_PNOISE, P_ABOVE, P_ABOVESH,
  P_ABOVEN, P_ECHON, P_JUMP, P_JUMPSH, P_JUMPN, P_IDLE, P_IDLEV, P_IDLESL, P_KREF, P_KDOWN,
  P_BIASW, P_GDECAY, P_GLIMIT, P_ACC, P_ACCN, P_TQ, P_TQSH, P_TQN, P_FLOOR, P_TIMER, P_TIMERV,
- P_CAL, P_RNOISY) = (_IX[k] for k in (
+ P_CAL, P_RNOISY, P_TSLIDE, P_TSLIDESH, P_CREEPV, P_CREEPA, P_CREEPT, P_CREEPR) = (
+    _IX[k] for k in (
     "move_speed_m_s", "freeze_repeats", "zero_m_s", "partner_m_s", "pair_m_s", "pair_share",
     "pair_samples", "pair_noise_m_s", "above_m_s", "above_share", "above_samples",
     "echo_samples", "jump_m_s", "jump_share", "jump_samples", "idle_share", "idle_m_s",
     "idle_slip", "reference_gain", "pull_down", "bias_rate", "glitch_decay", "glitch_limit",
     "accel_m_s2", "accel_samples", "torque_nm", "torque_share", "torque_samples", "floor_share",
-    "timer_s", "timer_speed_m_s", "calibrate_below_nm", "radar_noisy_m_s"))
+    "timer_s", "timer_speed_m_s", "calibrate_below_nm", "radar_noisy_m_s",
+    "timer_slide_m_s", "timer_slide_share", "creep_speed_m_s", "creep_decel_m_s2", "creep_s",
+    "creep_ramp_nm_s"))
 # then what bind() reads off the env (the control step, the torque range), the drive's nominal
 # dynamics and the sensors' datasheet (DATASHEET)
 (P_DT, P_MAXTQ, P_TAU, P_RISE, P_RELEASE, P_RMIN, P_LAT, P_RPERIOD, P_RNOISE, P_WNOISE,
@@ -146,7 +160,10 @@ S_ABIAS = S_WVAR + 6  # the accelerometer's bias estimate
 # longest run seen (samples), at most the nominal slowest update's
 S_RRUN, S_RHOLDS = S_WVAR + 7, S_WVAR + 8
 S_RVAR = S_WVAR + 9  # mean square of the radar's updates less the carried speed
-NS = S_WVAR + 10
+S_WAX = S_WVAR + 10  # 2: each axle's healthy wheels' mean, on the radar's scale
+S_CREEP_T = S_WVAR + 12  # how long the train has been slow and barely slowing down, s
+S_CFLOOR = S_WVAR + 13  # 2: the creep guard's torque floor per axle, N m
+NS = S_WVAR + 15
 
 _OBS = {n: i for i, n in enumerate(SENSOR_OBS_NAMES)}
 #: the observation index and scale of each sensor channel
@@ -186,6 +203,14 @@ def _actuator(T: float, cmd: float, P: np.ndarray) -> float:
 
 
 @nb.njit(cache=True)
+def _median4(a: float, b: float, c: float, d: float) -> float:
+    """The median of four numbers (the mean of the middle two)."""
+    lo = min(max(a, b), max(c, d))
+    hi = max(min(a, b), min(c, d))
+    return 0.5 * (lo + hi)
+
+
+@nb.njit(cache=True)
 def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
           out: np.ndarray) -> None:
     """Check each train's readings (`obs`, the `sensors` observation, scaled) with its
@@ -204,7 +229,20 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
             tfb, dev = s[S_TFB], s[S_DEVICE]
             s[:] = 0.0
             s[S_TFB], s[S_DEVICE] = tfb, dev
-            s[S_VREF] = r[RADAR] if r[RADAR] > 0.0 else max(max(r[0], r[1]), max(r[2], r[3]))
+            # the first observation is checked too: at the start no brake acts yet, so the
+            # wheels roll at the train's speed; the wheels' median (one bad wheel cannot move
+            # it) stands in for a radar that disagrees with it, and for a wheel at rest
+            w_med = _median4(r[0], r[1], r[2], r[3])
+            tol = max(P[P_JUMP], P[P_JUMPSH] * w_med) + 3.0 * P[P_RNOISE]
+            s[S_VREF] = r[RADAR]
+            if abs(r[RADAR] - w_med) > tol and w_med > P[P_RMIN] + 0.25:
+                s[S_VREF] = w_med
+                out[b, OBS_INDEX[RADAR]] = w_med / OBS_SCALES[RADAR]
+            for k in range(4):
+                if r[k] <= P[P_ZERO] and w_med >= P[P_PARTNER]:
+                    out[b, OBS_INDEX[k]] = w_med / OBS_SCALES[k]
+            s[S_WAX] = 0.5 * (r[0] + r[1])
+            s[S_WAX + 1] = 0.5 * (r[2] + r[3])
             s[S_RHO] = 1.0
             s[S_AMEAS] = r[ACCEL]
             s[S_WPREV] = 0.25 * (r[0] + r[1] + r[2] + r[3])
@@ -319,6 +357,14 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
                     w_max = r[k]
         w_max *= rho
         w_mean = rho * w_sum / n_w if n_w > 0 else s[S_WPREV]
+        for i in range(2):  # each axle's speed (the timer's slide evidence)
+            k, p = 2 * i, 2 * i + 1
+            if iso[k] == 0.0 and iso[p] == 0.0:
+                s[S_WAX + i] = rho * 0.5 * (r[k] + r[p])
+            elif iso[k] == 0.0 or iso[p] == 0.0:
+                s[S_WAX + i] = rho * (r[k] if iso[k] == 0.0 else r[p])
+            else:
+                s[S_WAX + i] = w_max if w_max >= 0.0 else s[S_VREF]
         # 3. the ground speed
         radar_ok = False
         held = P[P_RPERIOD] > dt + 1e-9 and r[RADAR] == s[S_PREVPHYS + RADAR]
@@ -482,14 +528,35 @@ def guard(act: np.ndarray, PR: np.ndarray, S: np.ndarray) -> None:
             act[b, act.shape[1] - 1] = 1.0 if s[S_DEVICE] > 0.0 else -1.0
         else:
             floor = P[P_FLOOR] * s[S_TFB]
-            for i in range(2):  # S_LOW: how long the axle has been asked for less
-                if tq[i] < floor and s[S_VREF] > P[P_TIMERV]:
+            v = s[S_VREF]
+            # the creep guard: slow, and barely slowing down, for creep_s
+            if P[P_TIMERV] < v < P[P_CREEPV] and s[S_AREF] < P[P_CREEPA]:
+                s[S_CREEP_T] += dt
+            else:
+                s[S_CREEP_T] = 0.0
+            for i in range(2):
+                # a sliding axle: its wheels well below the reference (a release is right)
+                slide = v - s[S_WAX + i] > P[P_TSLIDE] + P[P_TSLIDESH] * v
+                # S_LOW: how long the axle has been asked for less than the floor
+                if tq[i] < floor and v > P[P_TIMERV] and not slide:
                     if s[S_LOW + i] >= P[P_TIMER] - 1e-9:  # the fallback torque again
                         tq[i] = min(s[S_TFB], m)
                         s[S_OVER + i] += dt
                     s[S_LOW + i] += dt
                 else:
                     s[S_LOW + i] = 0.0
+                if s[S_CREEP_T] >= P[P_CREEPT] - 1e-9:
+                    if s[S_CFLOOR + i] == 0.0:
+                        s[S_CFLOOR + i] = s[S_CMD + i]
+                    if slide:
+                        s[S_CFLOOR + i] *= 0.7
+                    else:
+                        s[S_CFLOOR + i] = min(s[S_CFLOOR + i] + P[P_CREEPR] * dt, m)
+                    if tq[i] < s[S_CFLOOR + i]:
+                        tq[i] = s[S_CFLOOR + i]
+                        s[S_OVER + i] += dt
+                else:
+                    s[S_CFLOOR + i] = 0.0
         if per_axle:
             act[b, 0] = 2.0 * tq[0] / m - 1.0
             act[b, 1] = 2.0 * tq[1] / m - 1.0

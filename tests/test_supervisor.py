@@ -33,15 +33,18 @@ class Constant:
 
 
 def _stream(n: int = 60, seed: int = 0, v0: float = 3.0, decel: float = 0.4,
-            slip: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+            slip: float = 0.02, command_nm: float = COMMAND_NM, slide_from: float = 0.0
+            ) -> tuple[np.ndarray, np.ndarray]:
     """Healthy physical readings (n, 8) of a train braking at `decel` under COMMAND_NM per
     axle, the times; the noise of the sensor model's defaults, the torque feedback the
-    drive's response with the defaults' latency."""
+    drive's response with the defaults' latency (`command_nm` per axle; `slip` from
+    `slide_from` s on)."""
     rng = np.random.default_rng(seed)
     t = np.arange(n) * DT
     v = np.maximum(v0 - decel * t, 0.0)
     out = np.zeros((n, len(SENSOR_CHANNELS)))
-    out[:, :4] = v[:, None] * (1.0 - slip) + 0.02 * rng.standard_normal((n, 4))
+    s = np.where(t >= slide_from, slip, 0.0)[:, None]
+    out[:, :4] = v[:, None] * (1.0 - s) + 0.02 * rng.standard_normal((n, 4))
     out[:, 4] = v + 0.02 * rng.standard_normal(n)
     out[:, 5] = decel + 0.004 * rng.standard_normal(n)
     P = SV.Supervisor(Constant()).core.default
@@ -49,7 +52,7 @@ def _stream(n: int = 60, seed: int = 0, v0: float = 3.0, decel: float = 0.4,
     T, prev = 0.0, 0.0
     for j in range(n):
         if j:
-            prev, T = T, SV._actuator(T, COMMAND_NM, P)
+            prev, T = T, SV._actuator(T, command_nm, P)
         out[j, 6:] = (1.0 - lam) * T + lam * prev + 8.0 * rng.standard_normal(2)
     return out, t
 
@@ -361,3 +364,70 @@ def test_the_fallback_program_is_chosen_from_the_observed_mass_and_slope():
         assert torque == pytest.approx(fallback_torque(mass, slope, True), rel=1e-5)
     env.close()
 
+
+
+# ---------------------------------------------------------------------------
+# low speed and the end of the brake
+# ---------------------------------------------------------------------------
+def test_the_first_observation_is_checked_a_dead_radar_stands_in_from_the_wheels():
+    """A radar dead from t = 0: the first observation the controller reads carries the
+    wheels' speed, and the slip controller's ground-speed calibration ends near 1 (not the
+    bias a 0 in its sums gives)."""
+    from agents.slip import SlipController
+
+    readings, t = _stream(slip=0.0)
+    dead = _fail(readings, t, "speed", "dead", start=0.0)
+    obs = _observations(dead, t)
+    core = SV.SupervisorCore()
+    first = core.repair(obs[:1], np.array([True]))[0]
+    assert first[IDX["speed"]] * OBS_SCALE["speed"] == pytest.approx(readings[0, :4].mean(),
+                                                                      abs=0.1)
+    inner = SlipController()
+    sup = SV.Supervisor(inner)
+    _supervise_bound(sup, obs[:10])
+    st = inner._state
+    gain = st["ws_sum"][0].mean() / st["v_sum"][0]
+    assert gain == pytest.approx(1.0, abs=0.02)
+    healthy = _observations(readings, t)
+    assert np.array_equal(SV.SupervisorCore().repair(healthy[:1], np.array([True])),
+                          healthy[:1])  # a healthy first observation is left alone
+
+
+def test_the_timer_does_not_restore_torque_on_a_sliding_axle():
+    """A controller that holds both axles below the timer's floor while their wheels read
+    30 % below the train (a real slide on a rail worse than the worst named one): the timer
+    restores nothing; with the wheels rolling it does."""
+    low = 0.4 * fallback_torque(60.0, 20.0, True)  # below the floor, above "idle"
+    for slip, restored in ((0.3, False), (0.0, True)):
+        readings, t = _stream(n=50, decel=0.05, slip=slip, command_nm=low, slide_from=1.0)
+        sup, acts = _supervise(_observations(readings, t), inner=Constant(low))
+        torque = (acts[:, :2] + 1.0) * 0.5 * 2000.0
+        if not restored:  # (restored, the stream's torque feedback does not follow)
+            assert sup.diagnostics()["isolated"] == {}
+        assert (torque[-1, 0] > low + 1.0) == restored
+        assert (sup.diagnostics()["timer_s"] > 0.0) == restored
+
+
+def test_the_timer_runs_down_to_standstill():
+    """A train at 0.3 m/s, rolling, its controller letting go: the timer restores the
+    fallback torque below the former 0.5 m/s limit."""
+    readings, t = _stream(n=40, v0=0.3, decel=0.0)
+    sup, acts = _supervise(_observations(readings, t), inner=Constant(0.0))
+    torque = (acts[:, 0] + 1.0) * 0.5 * 2000.0
+    assert torque[-1] > 0.0 and sup.diagnostics()["timer_s"] > 0.0
+
+
+def test_the_creep_guard_raises_the_torque_of_a_train_that_stops_slowing():
+    """Slow (0.6 m/s) and not slowing down for longer than creep_s, under a controller that
+    keeps a torque above the timer's floor: the guard raises it; a train that slows keeps
+    the controller's torque."""
+    hold = 0.9 * fallback_torque(60.0, 20.0, True)
+    readings, t = _stream(n=60, v0=0.6, decel=0.0)
+    sup, acts = _supervise(_observations(readings, t), inner=Constant(hold))
+    torque = (acts[:, 0] + 1.0) * 0.5 * 2000.0
+    start = SV.default_settings()["creep_s"] + 1.5  # the 1 s slope settles first
+    assert np.all(torque[t < 1.0] == pytest.approx(hold, rel=1e-5))
+    assert torque[-1] > hold + 100.0 and np.all(np.diff(torque[t > start]) >= 0.0)
+    slowing, t = _stream(n=15, v0=0.6, decel=0.4)
+    _, acts = _supervise(_observations(slowing, t), inner=Constant(hold))
+    assert np.allclose((acts[:, 0] + 1.0) * 1000.0, hold, rtol=1e-5)
