@@ -2,7 +2,8 @@
 # The installed wheel, as a user gets it: build the wheel from the checkout's files, install it
 # with the `rl` extra into a fresh venv outside the checkout, and from a folder outside the
 # checkout make the env, benchmark `slip` and `default` on 3 cases and rank the run.
-# Run by hand: bash .ci/wheel_smoke.sh (KEEP=1 keeps its temporary folder).
+# Run by hand: bash .ci/wheel_smoke.sh (KEEP=1 keeps its temporary folder). No .pyc is
+# compiled at the install (pip --no-compile); the first import compiles the numba kernels.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPO=$(pwd)
@@ -25,7 +26,7 @@ step "built $(basename "$WHEEL")"
 unset PYTHONPATH VIRTUAL_ENV
 python3 -m venv "$WORK/venv"
 PY="$WORK/venv/bin/python"
-"$PY" -m pip install -q "$WHEEL[rl]" > "$WORK/install.log" 2>&1 || { cat "$WORK/install.log"; exit 1; }
+"$PY" -m pip install -q --no-compile "$WHEEL[rl]" > "$WORK/install.log" 2>&1 || { cat "$WORK/install.log"; exit 1; }
 step "installed it with the rl extra in $WORK/venv"
 mkdir "$WORK/user"
 cd "$WORK/user"

@@ -181,7 +181,10 @@ def test_a_shipped_reference_of_another_version_is_no_match(tmp_path, shipped):
     board = L.build([mine])
     assert [e.controller for _, e in board.ranked] == ["mine"]
     assert "(benchmark version 2: 2 suites" in board.note
-    assert "benchmark-10 (benchmark version 1: 2 suites x 10 cases)" in board.note
+    assert board.note.endswith("benchmark-10 (benchmark version 1: 2 suites x 10 cases). None "
+                               "is of this run's benchmark version 2, and results of different "
+                               "benchmark versions are not ranked together.")
+    assert "minebrake benchmark" not in board.note
 
 
 def test_files_of_different_benchmark_versions_are_refused_naming_both(tmp_path, shipped):

@@ -151,12 +151,15 @@ def no_reference_note(meta: Mapping[str, Any]) -> str:
             f"({', '.join(b['suites'])}) x {b['cases']} cases, seed space {b['entropy']}")
     if not refs:
         return f"No shipped reference results are installed; this run is {this}."
-    lines = [f"No shipped reference is this benchmark ({this}), so its controllers are ranked "
-             "alone. The shipped references, every shipped controller on each: "
-             + "; ".join(r.describe() for r in refs) + ". To rank beside one, run:", "", "```"]
-    current = [r for r in refs if r.version == b["benchmark_version"]] or refs
-    lines += [matching_command(meta, r) for r in current] + ["```"]
-    return "\n".join(lines)
+    head = (f"No shipped reference is this benchmark ({this}), so its controllers are ranked "
+            "alone. The shipped references, every shipped controller on each: "
+            + "; ".join(r.describe() for r in refs) + ".")
+    same = [r for r in refs if r.version == b["benchmark_version"]]
+    if not same:
+        return (head + f" None is of this run's benchmark version {b['benchmark_version']}, and "
+                "results of different benchmark versions are not ranked together.")
+    return "\n".join([head + " To rank beside one, run:", "", "```"]
+                     + [matching_command(meta, r) for r in same] + ["```"])
 
 
 def _describe(meta: Mapping[str, Any], label: str) -> tuple[str, bool | None]:
