@@ -297,6 +297,7 @@ class SlipController(BasePolicy):
 
     #: the env settings it needs: the deployable observation, one torque per axle
     env_kwargs = {"observation": "sensors", "per_axle": True}
+    batched = True  #: predict takes a batch and keeps its memory per row (train.batched)
 
     def __init__(self, slip_target: float = 0.06, gain_nm: float = 150.0,
                  magnet_slope_permille: float = 5.0, *, min_slip_speed_m_s: float = 0.02,

@@ -10,14 +10,21 @@ trajectories for the same seeds.
 Autoreset follows Gymnasium's modes (``autoreset_mode``): ``NEXT_STEP`` (default, like
 `SyncVectorEnv`), ``SAME_STEP`` (final observation and info in ``infos["final_obs"]``,
 ``infos["final_info"]``, masked to the finished trains) or ``DISABLED`` (reset rows with
-``options={"reset_mask": m}``). Infos are batched as Gymnasium does (arrays with ``_key``
-masks); ``stop_distance_m`` is NaN until a train stopped, ``feasible_estimate`` an object
-array of True / False / None.
+``options={"reset_mask": m}``; with ``mask_finished=True`` a train that ended is not stepped
+again and keeps its final observation and info until it is reset). Infos are batched as
+Gymnasium does (arrays with ``_key`` masks); ``stop_distance_m`` is NaN until a train
+stopped, ``feasible_estimate`` an object array of True / False / None.
+
+Each row may run its own episode settings: ``reset(options={"rows": [opts, ...]})`` gives
+every row reset (in order) its own reset options over the shared ones (its scenario, its
+sensors, sensor faults and actuator faults: `envs.core.BrakingCore.reset_rows`); an
+autoreset, like Gymnasium's, resets without options. :meth:`row_env` shows one row as a
+single env (settings, spaces and ``unwrapped.sim``) to a controller's ``bind``.
 """
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numba as nb
 import numpy as np
@@ -27,6 +34,7 @@ from gymnasium.vector.utils import batch_space
 
 from .config import EnvConfig
 from .core import R_TIME, ST_REWARD, ST_TERM, BrakingCore
+from .mine_train_env import Sim
 from .render import Renderer, snapshot
 
 
@@ -53,6 +61,31 @@ def _tally(status, active, steps, max_steps):
 _NO_ROWS = np.zeros(0, dtype=np.int64)
 _NO_ROWS.flags.writeable = False
 
+class RowEnv:
+    """Row `b` of a batched env as a single env shows itself to a controller's ``bind``:
+    its settings (``config``, ``setup``: the env's, or `config`, those of a single env that
+    runs the row's episode), ``unwrapped.sim`` (the row's simulator, read only) and the single
+    env's spaces. It does not step; the batched env does."""
+
+    def __init__(self, venv: "MineTrainBrakingVectorEnv", b: int,
+                 config: EnvConfig | None = None) -> None:
+        self.config = venv.config if config is None else config
+        self.sim = Sim(venv.core, b)
+        self.action_space = venv.single_action_space
+        self.observation_space = venv.single_observation_space
+        self.row = b
+
+    @property
+    def setup(self) -> EnvConfig:
+        return self.config
+
+    @property
+    def unwrapped(self) -> "RowEnv":
+        return self
+
+    def __repr__(self) -> str:
+        return f"<RowEnv {self.row} of MineTrainBrakingVectorEnv>"
+
 
 def _positive_int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
@@ -68,7 +101,8 @@ class MineTrainBrakingVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = 600,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-                 render_mode: str | None = None, **env_kwargs: Any) -> None:
+                 render_mode: str | None = None, mask_finished: bool = False,
+                 **env_kwargs: Any) -> None:
         B = _positive_int("num_envs", num_envs)
         if max_episode_steps is not None:
             max_episode_steps = _positive_int("max_episode_steps", max_episode_steps)
@@ -79,6 +113,13 @@ class MineTrainBrakingVectorEnv(VectorEnv):
                              f"got {autoreset_mode!r}") from None
         if render_mode is not None and render_mode != "rgb_array":
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if not isinstance(mask_finished, bool):
+            raise TypeError(f"mask_finished must be a bool, got {mask_finished!r}")
+        if mask_finished and self.autoreset_mode != AutoresetMode.DISABLED:
+            raise ValueError("mask_finished needs autoreset_mode='Disabled' (the other modes "
+                             "reset a train that ended)")
+        #: a train that ended is not stepped again (DISABLED autoreset only)
+        self.mask_finished = mask_finished
         self.config = EnvConfig.from_kwargs(**env_kwargs)
         self.env_kwargs = dict(env_kwargs)
         self.core = core = BrakingCore(self.config, B)
@@ -107,14 +148,45 @@ class MineTrainBrakingVectorEnv(VectorEnv):
         return self.config
 
     # -- resets --------------------------------------------------------------------
-    def _reset_rows(self, rows: np.ndarray, seeds: list[int | None],
-                    options: Mapping[str, Any] | None) -> None:
-        """Start a new episode in each of `rows` (seed None: continue that row's generator)."""
+    def _reset_rows(self, rows: np.ndarray, seeds: list[int | None], options: Any) -> None:
+        """Start a new episode in each of `rows` (seed None: continue that row's generator);
+        `options`: None, one dict for all rows or a list of one per row (the core's)."""
         for b, seed in zip(rows, seeds):
             if seed is not None or self._rngs[b] is None:
                 self._rngs[b], _ = seeding.np_random(seed)
         self.core.reset_rows(rows, [self._rngs[b] for b in rows], options)
         self._steps[rows] = 0
+
+    @staticmethod
+    def _row_reset_options(shared: Mapping[str, Any], rows: Any, n: int
+                           ) -> list[Mapping[str, Any] | None]:
+        """Each of the `n` rows' reset options: the `shared` ones with the row's own
+        (``options["rows"]``, one dict per row reset) on top."""
+        if isinstance(rows, (Mapping, str, bytes)) or not isinstance(rows, Sequence) \
+                or len(rows) != n:
+            raise ValueError(f"options['rows'] must be a list of {n} dicts of reset options "
+                             f"(one per row reset), got {rows!r}")
+        out: list[Mapping[str, Any] | None] = []
+        for i, own in enumerate(rows):
+            if own is not None and not isinstance(own, Mapping):
+                raise ValueError(f"options['rows'][{i}] must be a dict of reset options, "
+                                 f"got {own!r}")
+            out.append({**shared, **own} if own else (dict(shared) or None))
+        return out
+
+    def row_env(self, b: int, config: EnvConfig | None = None) -> RowEnv:
+        """Row `b` as a single env shows itself to a controller's ``bind`` (:class:`RowEnv`;
+        `config`: the settings it shows, default the env's)."""
+        if isinstance(b, bool) or not isinstance(b, (int, np.integer)) \
+                or not 0 <= b < self.num_envs:
+            raise ValueError(f"row must be an int in [0, {self.num_envs}), got {b!r}")
+        return RowEnv(self, int(b), config)
+
+    @property
+    def finished(self) -> np.ndarray:
+        """The rows whose episode ended and that were not reset since (a copy)."""
+        return ~self._active if self.autoreset_mode == AutoresetMode.DISABLED \
+            else np.zeros(self.num_envs, dtype=np.bool_)
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
@@ -130,6 +202,7 @@ class MineTrainBrakingVectorEnv(VectorEnv):
             raise ValueError(f"seed must be None, an int or a list of {B} seeds, got {seed!r}")
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
+        row_kwargs = options.pop("rows", None)
         if mask is None:
             rows = np.arange(B)
         else:
@@ -139,7 +212,9 @@ class MineTrainBrakingVectorEnv(VectorEnv):
             if not self._started and not mask.all():
                 raise ValueError("the first reset must reset every sub-environment")
             rows = np.flatnonzero(mask)
-        self._reset_rows(rows, [seeds[b] for b in rows], options or None)
+        per_row = (options or None if row_kwargs is None
+                   else self._row_reset_options(options, row_kwargs, len(rows)))
+        self._reset_rows(rows, [seeds[b] for b in rows], per_row)
         self._active[rows] = True
         self._autoreset[rows] = False
         self._started = True
@@ -156,7 +231,7 @@ class MineTrainBrakingVectorEnv(VectorEnv):
             self._active[:] = ~self._autoreset
         else:
             resetting = _NO_ROWS
-            if not self._active.all():
+            if not self.mask_finished and not self._active.all():
                 raise RuntimeError("some sub-environments ended; reset them with "
                                    "reset(options={'reset_mask': mask})")
         A = core.as_array(actions, batched=True)
@@ -188,7 +263,7 @@ class MineTrainBrakingVectorEnv(VectorEnv):
                 infos["final_obs"], infos["_final_obs"] = fo, done.copy()
                 infos["final_info"], infos["_final_info"] = final_infos, done.copy()
         else:
-            self._active[:] = ~done
+            self._active &= ~done  # a masked row that ended earlier stays out
             obs, infos = core.obs.copy(), core.infos() if self.batched_infos else {}
         return obs, rewards, terminated, truncated, infos
 

@@ -42,3 +42,15 @@ def test_evaluate_writes_its_plots(tmp_path):
     assert out.returncode == 0, out.stderr
     for name in ("stop_vs_slope.png", "trajectories.png", "results.md"):
         assert (tmp_path / name).stat().st_size > 0
+
+
+def test_evaluate_in_batches_runs_the_one_case_episodes():
+    from dataclasses import asdict
+
+    from train.evaluation import evaluate
+
+    kw = dict(policies=["slip", "fixed:900+magnet", "oracle"], scenarios="slopes", episodes=2)
+    batched = evaluate(**kw)
+    one = evaluate(**kw, batched=False)
+    assert len(batched) == len(one) == 3 * len(episode_specs("slopes", 2))
+    assert [asdict(e) for e in batched] == [asdict(e) for e in one]

@@ -282,3 +282,52 @@ def test_infos_are_fresh_objects_on_every_step():
     assert i0["scenario"]["rail"][0] is not i1["scenario"]["rail"][0]
     assert i0["scenario"]["rail"][0] == i1["scenario"]["rail"][0]
     assert i0["reward_components"] is not i1["reward_components"]
+
+
+def test_per_row_reset_options_give_each_row_its_single_envs_episode():
+    """Each row its own scenario, sensors, sensor faults and seed: row b runs the episode of
+    a single env made with those settings and reset with its seed."""
+    rows = [{"scenario": {"slope_permille": 30.0, "mass_t": 120.0, "rail": "wet"}},
+            {"scenario": "paper-stage2", "sensors": {"radar_noise_m_s": 0.05}},
+            {"scenario": "slope-20", "sensor_faults": [{"channel": "speed", "kind": "stuck",
+                                                        "start_s": 0.5}]}]
+    singles = [gym.make(ENV_ID, scenario=rows[0]["scenario"], observation="sensors"),
+               gym.make(ENV_ID, scenario="paper-stage2", observation="sensors",
+                        sensors={"radar_noise_m_s": 0.05}),
+               gym.make(ENV_ID, scenario="slope-20", observation="sensors",
+                        sensor_faults=rows[2]["sensor_faults"])]
+    seeds = [11, 5, 7]
+    venv = MineTrainBrakingVectorEnv(num_envs=3, observation="sensors", max_episode_steps=None,
+                                     autoreset_mode=AutoresetMode.DISABLED, mask_finished=True)
+    obs, _ = venv.reset(seed=seeds, options={"rows": rows})
+    for b, (env, s) in enumerate(zip(singles, seeds)):
+        o, _ = env.reset(seed=s)
+        assert np.array_equal(obs[b], o), b
+    a = np.array([[0.2, 1.0]] * 3, np.float32)
+    for _ in range(80):
+        obs, rew, term, trunc, _ = venv.step(a)
+        for b, env in enumerate(singles):
+            if venv.finished[b] and not term[b]:
+                continue  # ended earlier: masked
+            o, r, te, _, info = env.step(a[b])
+            assert np.array_equal(obs[b], o) and r == rew[b] and te == term[b], b
+            assert venv.core.row_info(b)["sensor_faults"] == info["sensor_faults"]
+    assert venv.row_env(2).sim.scenario.name == singles[2].unwrapped.sim.scenario.name
+    with pytest.raises(ValueError, match=r"options\['rows'\]"):
+        venv.reset(seed=0, options={"rows": rows[:2]})
+
+
+def test_mask_finished_keeps_an_ended_row_as_it_ended():
+    venv = MineTrainBrakingVectorEnv(num_envs=2, scenario="paper-stage2", max_episode_steps=5,
+                                     autoreset_mode=AutoresetMode.DISABLED, mask_finished=True)
+    venv.reset(seed=0, options={"rows": [{"scenario": "slope-20"}, {}]})
+    a = np.zeros((2, 2), np.float32)
+    for _ in range(5):
+        obs, _, _, trunc, _ = venv.step(a)
+    assert trunc.all() and venv.finished.all()
+    info0, status = venv.core.row_info(0), venv.core.status.copy()
+    obs2, rew, term, trunc2, _ = venv.step(np.full((2, 2), np.nan, np.float32))  # not read
+    assert np.array_equal(obs, obs2) and not rew.any() and not (term | trunc2).any()
+    assert venv.core.row_info(0) == info0 and np.array_equal(venv.core.status, status)
+    with pytest.raises(ValueError, match="Disabled"):
+        MineTrainBrakingVectorEnv(num_envs=2, mask_finished=True)

@@ -1,7 +1,9 @@
 """Running the benchmark: every policy one episode per case, in worker processes.
 
-One process runs a chunk of cases for every policy; a row per episode holds the case's
-fields, the episode's outcome and what the episode says of a sensor fault and the supervisor.
+A task runs a block of one suite's cases for every policy, each policy's episodes as the rows
+of one batched env (`train.batched`; the one-case path, one single env per episode, stays as
+the reference); a row per episode holds the case's fields, the episode's outcome and what
+the episode says of a sensor fault and the supervisor.
 """
 
 from __future__ import annotations
@@ -236,7 +238,7 @@ def run_cases(task: tuple[Any, ...]) -> list[dict[str, Any]]:
     from agents.baselines import feasible
     from agents.custom import add_import_roots
 
-    from ..batched import Job, run_episodes
+    from ..batched import Job, run_episodes, takes_batches
     from ..evaluation import _policy_env_kwargs, make_env, run_episode
 
     add_import_roots(task[2] if len(task) > 2 else ())
@@ -248,6 +250,20 @@ def run_cases(task: tuple[Any, ...]) -> list[dict[str, Any]]:
         runs = []
         for spec in specs:
             policy, label = load(spec)
+            if not isinstance(spec, (str, os.PathLike)) and not takes_batches(policy):
+                # a controller object of the user's for one observation: this very object,
+                # bound and reset per episode as docs/controllers.md promises (a batch would
+                # run copies of it)
+                eps = []
+                for c in cases:
+                    env = make_env(c.config, **_policy_env_kwargs(
+                        policy, _case_env_kwargs(policy, c)))
+                    try:
+                        eps.append(run_episode(policy, env, c.seed, c.id, label)[0])
+                    finally:
+                        env.close()
+                runs.append((label, eps))
+                continue
             jobs = [Job(c.config, c.seed, c.id, _case_env_kwargs(policy, c)) for c in cases]
             runs.append((label, run_episodes(policy, jobs, label)))
         for i, case in enumerate(cases):
