@@ -7,9 +7,11 @@
   regulates the largest measured slip toward a set point near the adhesion peak and lowers
   the magnet when the slope or the slip calls for it (its own module, `agents.slip`;
   imported here too).
-* :class:`Oracle` - knows the true adhesion law and the true wheel loads, and commands on
-  each axle the torque that holds its weaker wheel at the peak of the creep curve (with
-  slip capped below the lock threshold); the magnet is lowered whenever it is fitted.
+* :class:`Oracle` - knows the true adhesion law under each wheel and ahead of it and the
+  true wheel loads, and commands on each axle the torque that holds it at the peak of its
+  creep curve (with slip capped below the lock threshold), releasing a wheel past the peak
+  back to it and meeting a change of adhesion ahead in time; the magnet is lowered whenever
+  it is fitted (the law: `envs.physics.oracle`).
 
 The one constant-torque run and the one lock-threshold search of the project are
 :func:`fixed_run` and :func:`best_fixed_torque` (the compiled code is `envs.physics.runs`,
@@ -26,9 +28,10 @@ live in `agents.base` and are imported here as before.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -157,6 +160,16 @@ def env_sim(env: Any) -> Any:
     return sim
 
 
+def env_actuator_faults(env: Any) -> tuple[tuple[Any, ...], float]:
+    """The actuator faults of a single env's episode and its time now (s): privileged, read
+    from the env's core (``env.unwrapped.core``); none where the env has no such faults."""
+    from envs.core import R_TIME
+
+    core = getattr(getattr(env, "unwrapped", env), "core", None)
+    faults = tuple(getattr(core, "actuator_faults", [()])[0]) if core is not None else ()
+    return (faults, float(core.R[0, R_TIME])) if faults else ((), 0.0)
+
+
 class BestFixed(BasePolicy):
     """Per scenario the best constant torque (:func:`best_fixed_torque`), magnet off or on.
 
@@ -191,7 +204,8 @@ class BestFixed(BasePolicy):
 # oracle: the true adhesion peak at every wheel (the law: envs.physics.oracle)
 # ---------------------------------------------------------------------------
 class Oracle(BasePolicy):
-    """The physical bound: the true adhesion peak held at every axle, magnet down if fitted.
+    """The physical bound: the true adhesion peak held at every axle, magnet down if fitted
+    (`envs.physics.oracle.oracle_torque`, re-commanded at the env's control step).
 
     Privileged: reads ``env.unwrapped.sim.state`` and ``.p`` (true loads, speeds, adhesion).
     It brakes each axle on its own (``per_axle``), so it bounds the per-axle controllers
@@ -202,7 +216,7 @@ class Oracle(BasePolicy):
     #: the env settings it needs: one torque per axle
     env_kwargs = {"per_axle": True}
 
-    def __init__(self, env: Any = None, *, margin: float = 0.995, slip_cap: float = 0.4,
+    def __init__(self, env: Any = None, *, margin: float = 1.0, slip_cap: float = 0.4,
                  max_torque_nm: float | None = None) -> None:
         super().__init__(env_action_dim(env))
         if not 0.5 <= margin <= 1.0:
@@ -213,15 +227,21 @@ class Oracle(BasePolicy):
         self.max_torque_nm = float(max_torque_nm or env_setting(env, "max_torque_nm", MAX_TORQUE_NM))
         self.name = "oracle"
 
-    def command_state(self, s: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """Torque per axle (2,) from the simulator's state and packed parameters."""
-        return physics_oracle.oracle_command(s, p, self.slip_cap, self.margin, self.max_torque_nm)
+    def command_state(self, s: np.ndarray, p: np.ndarray, dt: float = CONTROL_STEP_S,
+                      actuator_faults: Sequence[Any] = (), t: float = 0.0) -> np.ndarray:
+        """Torque per axle (2,) from the simulator's state and packed parameters, for a
+        command held `dt` s (the env's control step), knowing the episode's actuator faults
+        at its time `t` s."""
+        return physics_oracle.oracle_command(s, p, self.slip_cap, self.margin, self.max_torque_nm,
+                                             dt, actuator_faults, t)
 
     def act_batch(self, obs: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
         if obs.shape[0] != 1:
             raise ValueError("the oracle reads one env's simulator: predict one observation at a time")
         sim = env_sim(self.env)
-        torque = self.command_state(np.asarray(sim.state), np.asarray(sim.p))
+        faults, t = env_actuator_faults(self.env)
+        torque = self.command_state(np.asarray(sim.state), np.asarray(sim.p),
+                                    float(env_setting(self.env, "dt", CONTROL_STEP_S)), faults, t)
         return encode(torque[None], np.array([bool(sim.scenario.device_available)]),
                       self.action_dim, self.max_torque_nm)
 
@@ -243,27 +263,34 @@ class KernelOutcome:
 
 
 def run_oracle_kernel(scenario: Scenario, dt: float = 0.1, t_end: float = 60.0,
-                      margin: float = 0.995, slip_cap: float = 0.4,
+                      margin: float = 1.0, slip_cap: float = 0.4,
                       max_torque_nm: float = MAX_TORQUE_NM,
-                      params: TrainParams | None = None) -> KernelOutcome:
+                      params: TrainParams | None = None,
+                      actuator_faults: Sequence[Any] | None = None) -> KernelOutcome:
     """The oracle (one torque per axle, magnet down if fitted) on the kernel at the env's control
     step, slip checked every 10 ms, up to twice the 40 m path: whether the scenario can be
     stopped within 40 m without lock-up at all. `params`: the scenario's model parameters
-    when the caller has them (default: ``scenario.params()``)."""
+    when the caller has them (default: ``scenario.params()``). `actuator_faults`: the case's
+    actuator faults (the env setting's fault dicts), applied as the env applies them and
+    known to the oracle (privileged: a bound for the faulty case)."""
     tp = scenario.params() if params is None else params
     r = physics_oracle.oracle_run(tp, scenario.speed_m_s,
                                   bool(scenario.device_available), dt_s=dt, t_end_s=t_end,
                                   x_max_m=2 * BRAKING_PATH_LIMIT_M, check_s=0.01,
-                                  slip_cap=slip_cap, margin=margin, max_torque_nm=max_torque_nm)
+                                  slip_cap=slip_cap, margin=margin, max_torque_nm=max_torque_nm,
+                                  actuator_faults=list(actuator_faults or ()))
     return KernelOutcome(r.stopped, r.distance_m, r.max_slip, r.time_s, r.locked)
 
 
 _ORACLE_CACHE: dict[tuple, KernelOutcome] = {}
 
 
-def feasible(scenario: Scenario) -> bool:
-    """A scenario is feasible when the oracle stops it within 40 m without lock-up (cached)."""
-    key = scenario_key(scenario)
+def feasible(scenario: Scenario, actuator_faults: Sequence[Any] | None = None) -> bool:
+    """A scenario is feasible when the oracle stops it within 40 m without lock-up (cached);
+    with `actuator_faults`, the oracle that knows them (:func:`run_oracle_kernel`)."""
+    faults = tuple(json.dumps(f.as_dict() if hasattr(f, "as_dict") else dict(f), sort_keys=True)
+                   for f in (actuator_faults or ()))
+    key = (scenario_key(scenario), faults)
     if key not in _ORACLE_CACHE:
-        _ORACLE_CACHE[key] = run_oracle_kernel(scenario)
+        _ORACLE_CACHE[key] = run_oracle_kernel(scenario, actuator_faults=actuator_faults)
     return _ORACLE_CACHE[key].success

@@ -149,7 +149,9 @@ def test_peak_search_oracle_and_mu0_use_the_wheels_own_rail():
     t_plain = oracle_command(s, plain, 1.0, 0.97, 2500.0)
     t_patch = oracle_command(s, patch, 1.0, 0.97, 2500.0)
     assert t_patch[0] > t_plain[0] * 1.3  # the wet peak (6.7 kN) under the head axle
-    assert t_patch[1] == t_plain[1]  # the rear axle is still on the dirty rail
+    # the rear axle, on the dirty rail 0.9 m behind the patch, reaches the better rail within
+    # the oracle's look-ahead: its torque rises early
+    assert t_plain[1] < t_patch[1] <= t_patch[0]
     m = np.empty(NM)
     measure(s, np.zeros(2), np.zeros(4), patch, m)
     assert m[MI["mu0"]] == wet.mu0
