@@ -10,6 +10,8 @@ Specs, for ``evaluate``, ``benchmark``, ``compare``, ``mass`` and ``render`` ali
 * ``slip`` - the wheel-slide-protection controller, under the safety supervisor
   (`agents.supervisor`); ``slip-bare`` - the same controller alone;
 * ``oracle`` - the true-adhesion bound;
+* ``fallback`` - the supervisor's fallback braking alone, from the first step
+  (`agents.fallback`: a slide release on the wheel speeds, without the ground speed);
 * ``default`` - the shipped learned controller (``train/models/learned_seed0.zip``, on the
   `sensors` observation; `agents.learned`), under the supervisor; ``default-bare`` alone;
 * a path to a saved model (``.zip``, or a training output folder holding
@@ -48,16 +50,21 @@ from .baselines import BestFixed, FixedTorque, Oracle
 from .slip import SlipController
 
 BASELINE_SPECS = ("fixed:<Nm>[+magnet|+load]", "best-fixed[+magnet|+load]", "slip", "slip-bare",
-                  "oracle", "default", "default-bare", "bare:<spec>", "supervised:<spec>")
+                  "oracle", "fallback", "default", "default-bare", "bare:<spec>",
+                  "supervised:<spec>")
 #: the prefixes that take a controller out of / put it under the safety supervisor
 BARE, SUPERVISED = "bare:", "supervised:"
 #: what each baseline observes, and whether that is privileged (models: their meta)
 BASELINE_OBSERVATION = {"fixed": ("none", False), "best-fixed": ("scenario", True),
-                        "slip": ("sensors", False), "oracle": ("simulator", True)}
+                        "slip": ("sensors", False), "oracle": ("simulator", True),
+                        "fallback": ("sensors", False)}
 #: the grammar of the fixed-torque specs (the torque is checked by parse_spec)
 FIXED_RE = re.compile(r"^fixed:(?P<nm>[^+]*)(?P<suffix>\+magnet|\+load)?$")
 BEST_RE = re.compile(r"^best-fixed(?P<suffix>\+magnet|\+load)?$")
 ALGOS = ("ppo", "sac", "td3")
+#: loadable besides ALGOS: sb3-contrib's RecurrentPPO (RL Zoo's name; its LSTM state is
+#: carried by the episode runners)
+RECURRENT_ALGOS = ("ppo_lstm",)
 #: the model that ships with the package (``--policy default``)
 SHIPPED_MODELS = Path(__file__).resolve().parent.parent / "train" / "models"
 DEFAULT_MODEL = SHIPPED_MODELS / "learned_seed0.zip"
@@ -175,10 +182,10 @@ def _parse_plain(s: str, max_torque_nm: float) -> PolicySpec:
     if s.startswith("fixed") or s.startswith("best-fixed"):
         raise ValueError(f"bad policy spec {s!r}: use fixed:<Nm>[+magnet|+load] "
                          "or best-fixed[+magnet|+load]")
-    if s in ("slip", "oracle"):
+    if s in ("slip", "oracle", "fallback"):
         obs, priv = BASELINE_OBSERVATION[s]
         return PolicySpec(s, label=s, observation=obs, privileged=priv,
-                          supervised=True if s == "slip" else None)
+                          supervised={"slip": True, "fallback": False}.get(s))
     path = resolve_model_path(DEFAULT_MODEL if s == "default" else s)
     if path is None and custom.is_custom_spec(s):
         info = custom.inspect(s)
@@ -215,6 +222,7 @@ class SB3Policy:
     """A loaded SB3 model behind its frozen VecNormalize statistics (observations only)."""
 
     privileged = False
+    batched = True  #: predict takes a batch (MLP policies: no memory; train.batched)
 
     def __init__(self, model: Any, vecnorm: Any | None, meta: dict[str, Any], name: str) -> None:
         self.model, self.vecnorm, self.meta, self.name = model, vecnorm, meta, name
@@ -264,8 +272,12 @@ def _algo_class(name: str) -> Any:
     import stable_baselines3 as sb3
 
     name = name.lower()
+    if name in RECURRENT_ALGOS:
+        from sb3_contrib import RecurrentPPO
+
+        return RecurrentPPO
     if name not in ALGOS:
-        raise ValueError(f"unknown algorithm {name!r}; known: {list(ALGOS)}")
+        raise ValueError(f"unknown algorithm {name!r}; known: {list(ALGOS + RECURRENT_ALGOS)}")
     return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[name]
 
 
@@ -324,7 +336,7 @@ def load_model(path: str | os.PathLike, device: str = "cpu", name: str | None = 
 def baseline_observation(label: str) -> tuple[str, bool] | None:
     """(observation, privileged) of a baseline's label (``fixed:1147+magnet``, ``slip``,
     ...), None for any other label; reads no file and imports nothing."""
-    if label in ("slip", "oracle"):
+    if label in ("slip", "oracle", "fallback"):
         return BASELINE_OBSERVATION[label]
     if FIXED_RE.match(label):
         return BASELINE_OBSERVATION["fixed"]
@@ -394,6 +406,11 @@ def load_policy(spec: str | os.PathLike, env: Any = None) -> Policy:
     if ps.kind == "slip":
         policy: Any = SlipController(action_dim=env_action_dim(env) if env is not None else 3,
                                      max_torque_nm=max_t)
+    elif ps.kind == "fallback":
+        from .fallback import FallbackPolicy
+
+        policy = FallbackPolicy(action_dim=env_action_dim(env) if env is not None else 3,
+                                max_torque_nm=max_t)
     elif ps.kind == "oracle":
         return Oracle(env)
     elif ps.kind == "custom":

@@ -49,9 +49,9 @@ from .fallback import fallback_torque
 
 #: why a channel was isolated (the code in the diagnostics)
 REASONS = ("", "frozen", "zero", "pair", "above-train", "no-echo", "jump", "below-wheels",
-           "residual", "above-idle-wheels", "intermittent", "noisy")
+           "residual", "above-idle-wheels", "intermittent", "noisy", "rolling-check")
 (R_NONE, R_FROZEN, R_ZERO, R_PAIR, R_ABOVE, R_NOECHO, R_JUMP, R_BELOW, R_RESIDUAL,
- R_IDLE, R_INTERMITTENT, R_NOISY) = range(12)
+ R_IDLE, R_INTERMITTENT, R_NOISY, R_ROLLING) = range(13)
 W0, RADAR, ACCEL, TQ = 0, 4, 5, 6
 
 #: the supervisor's settings (name: default, unit, meaning); docs/supervisor.md
@@ -111,6 +111,22 @@ SETTINGS: dict[str, tuple[float, str, str]] = {
                 "each rolling axle ..."),
     "creep_ramp_nm_s": (300.0, "N m/s", "... at this rate, from the torque commanded, until "
                         "the train slows again"),
+    "low_pull": (0.2, "1", "below the radar's range or the rolling checks' speed, the weight "
+                 "a sample of the faster axle's speed on the carried reference"),
+    "roll_trigger_m_s": (0.05, "m/s", "the ground speed this far ..."),
+    "roll_trigger_share": (0.02, "1", "... plus this share of it from the inertial track (the "
+                           "accelerometer's speed since the last rolling check) starts a "
+                           "rolling check"),
+    "roll_relief": (0.3, "1", "a rolling check cuts one axle's torque by this share ..."),
+    "roll_s": (0.3, "s", "... for this long (longer while its wheels still spin up, at most "
+               "twice), then compares the axle's speed with the ground speed"),
+    "roll_interval_s": (2.0, "s", "the shortest time between two rolling checks"),
+    "roll_min_speed_m_s": (99.0, "m/s", "rolling checks run above this reference speed"),
+    "roll_tol_m_s": (0.08, "m/s", "a ground speed (its recent updates, filtered) this far ..."),
+    "roll_tol_share": (0.03, "1", "... plus this share of it (and the change over the slowest "
+                       "radar's update) from the rolling axle in two checks in a row, one on "
+                       "each axle, is faulty"),
+    "roll_bias_gain": (0.7, "1", "weight of a rolling check's measured accelerometer bias"),
     "calibrate_below_nm": (300.0, "N m", "the ground speed is calibrated on the wheels while "
                            "both torques are below this"),
 }
@@ -119,7 +135,8 @@ _IX = {name: i for i, name in enumerate(SETTINGS)}  # a setting's slot in a para
 (P_MOVE, P_FREEZE, P_ZERO, P_PARTNER, P_PAIR, P_PAIRSH, P_PAIRN, P_PNOISE, P_ABOVE, P_ABOVESH,
  P_ABOVEN, P_ECHON, P_JUMP, P_JUMPSH, P_JUMPN, P_IDLE, P_IDLEV, P_IDLESL, P_KREF, P_KDOWN,
  P_BIASW, P_GDECAY, P_GLIMIT, P_ACC, P_ACCN, P_TQ, P_TQSH, P_TQN, P_FLOOR, P_TIMER, P_TIMERV,
- P_CAL, P_RNOISY, P_TSLIDE, P_TSLIDESH, P_CREEPV, P_CREEPA, P_CREEPT, P_CREEPR) = (
+ P_CAL, P_RNOISY, P_TSLIDE, P_TSLIDESH, P_CREEPV, P_CREEPA, P_CREEPT, P_CREEPR, P_RTRIG,
+ P_RTRIGSH, P_RRELIEF, P_RS, P_RINT, P_RMINV, P_RTOL, P_RTOLSH, P_RBIAS, P_LOWPULL) = (
     _IX[k] for k in (
     "move_speed_m_s", "freeze_repeats", "zero_m_s", "partner_m_s", "pair_m_s", "pair_share",
     "pair_samples", "pair_noise_m_s", "above_m_s", "above_share", "above_samples",
@@ -128,7 +145,9 @@ _IX = {name: i for i, name in enumerate(SETTINGS)}  # a setting's slot in a para
     "accel_m_s2", "accel_samples", "torque_nm", "torque_share", "torque_samples", "floor_share",
     "timer_s", "timer_speed_m_s", "calibrate_below_nm", "radar_noisy_m_s",
     "timer_slide_m_s", "timer_slide_share", "creep_speed_m_s", "creep_decel_m_s2", "creep_s",
-    "creep_ramp_nm_s"))
+    "creep_ramp_nm_s", "roll_trigger_m_s", "roll_trigger_share", "roll_relief", "roll_s",
+    "roll_interval_s", "roll_min_speed_m_s", "roll_tol_m_s", "roll_tol_share",
+    "roll_bias_gain", "low_pull"))
 # then what bind() reads off the env (the control step, the torque range), the drive's nominal
 # dynamics and the sensors' datasheet (DATASHEET)
 (P_DT, P_MAXTQ, P_TAU, P_RISE, P_RELEASE, P_RMIN, P_LAT, P_RPERIOD, P_RNOISE, P_WNOISE,
@@ -163,7 +182,16 @@ S_RVAR = S_WVAR + 9  # mean square of the radar's updates less the carried speed
 S_WAX = S_WVAR + 10  # 2: each axle's healthy wheels' mean, on the radar's scale
 S_CREEP_T = S_WVAR + 12  # how long the train has been slow and barely slowing down, s
 S_CFLOOR = S_WVAR + 13  # 2: the creep guard's torque floor per axle, N m
-NS = S_WVAR + 15
+# the inertial track: the speed the accelerometer carries from the last rolling check (less
+# the bias those checks measured), the radar's filtered difference from it, the bias
+(S_VIN, S_VIN_T0, S_EIN, S_BIN) = range(S_WVAR + 15, S_WVAR + 19)
+# the rolling check: the axle relieved (1, 2; 0 none), time into it, the torque before it,
+# when the last ended, how many ran; the physical bounds of the deceleration (m/s^2)
+(S_ROLL_AX, S_ROLL_T, S_ROLL_TQ, S_ROLL_LAST, S_ROLL_N, S_AHI, S_ALO) = range(S_WVAR + 19,
+                                                                          S_WVAR + 26)
+S_RHO_AX = S_WVAR + 26  # 2: each axle's wheel sums in the calibration
+S_ROLL_BAD = S_WVAR + 28  # rolling checks in a row that found the radar away
+NS = S_WVAR + 29
 
 _OBS = {n: i for i, n in enumerate(SENSOR_OBS_NAMES)}
 #: the observation index and scale of each sensor channel
@@ -211,6 +239,80 @@ def _median4(a: float, b: float, c: float, d: float) -> float:
 
 
 @nb.njit(cache=True)
+def _axle_scale(s: np.ndarray, i: int) -> float:
+    """Axle i's scale onto the radar's (its own worn diameter), from the calibration."""
+    if s[S_RHO_AX + i] > 0.25 and s[S_RHO_R] > 0.0:
+        return s[S_RHO_R] / s[S_RHO_AX + i]
+    return s[S_RHO]
+
+
+@nb.njit(cache=True)
+def _inertial_track(s: np.ndarray, P: np.ndarray, r: np.ndarray, iso: np.ndarray,
+                    radar_ok: bool, held: bool, dt: float) -> None:
+    """The inertial track and the rolling check. The track is the speed the accelerometer
+    carries (less the bias the rolling checks measured, within the physical deceleration
+    bounds) from the last rolling check; where the ground speed parts from it by more than
+    the trigger, one axle's torque is relieved (:func:`guard`) so that its wheels roll at
+    the train's speed: a ground speed away from the rolling axle is isolated, else the
+    track is re-anchored on the axle and the bias corrected."""
+    a = r[ACCEL] if iso[ACCEL] == 0.0 else s[S_AREF] + s[S_BIN]
+    a = min(max(a - s[S_BIN], s[S_ALO]), s[S_AHI])
+    s[S_VIN] = max(s[S_VIN] - a * dt, 0.0)
+    if radar_ok and not held:
+        s[S_EIN] += 0.5 * ((r[RADAR] - s[S_VIN]) - s[S_EIN])
+    v = s[S_VREF]
+    ax = int(s[S_ROLL_AX])
+    if ax > 0:  # a check runs: the verdict once the relieved axle rolls
+        i = ax - 1
+        k, p = 2 * i, 2 * i + 1
+        s[S_ROLL_T] += dt
+        w = _axle_scale(s, i) * 0.5 * (r[k] + r[p])
+        spinning = w - s[S_WAX + i] > 0.02 + 0.02 * v  # still speeding up (S_WAX: last)
+        if s[S_ROLL_T] >= P[P_RS] - 1e-9 and (not spinning or s[S_ROLL_T] >= 2.0 * P[P_RS]):
+            # the radar's recent updates (filtered) against the rolling axle, allowing for
+            # their noise, the calibration and the age of the slowest radar's update; two
+            # checks in a row, on both axles, must find it away (a relieved axle that still
+            # slides, or a noisy update, is not enough)
+            tol = P[P_RTOL] + P[P_RTOLSH] * w + (P[P_RPERIOD] + P[P_LAT]) * abs(a)
+            rv = s[S_VIN] + s[S_EIN] if iso[RADAR] == 0.0 and s[S_EIN] != 0.0 else -1.0
+            again = False
+            if rv > 0.0 and abs(rv - w) > tol:
+                s[S_ROLL_BAD] += 1.0
+                if s[S_ROLL_BAD] >= 2.0:
+                    _isolate(s, RADAR, R_ROLLING)
+                else:
+                    again = True
+            else:
+                s[S_ROLL_BAD] = 0.0
+            tau = s[S_TIME] - s[S_VIN_T0]
+            if tau > 0.5:
+                s[S_BIN] += P[P_RBIAS] * (w - s[S_VIN]) / tau
+            s[S_VIN] = w
+            s[S_VIN_T0] = s[S_TIME]
+            s[S_EIN] = (rv - w) if rv > 0.0 else 0.0
+            s[S_ROLL_AX] = 0.0
+            s[S_ROLL_LAST] = s[S_TIME] - (P[P_RINT] if again else 0.0)
+        return
+    if s[S_FALLBACK] > 0.0 or v < P[P_RMINV] or s[S_TIME] - s[S_ROLL_LAST] < P[P_RINT]:
+        return
+    if iso[RADAR] > 0.0:  # without the radar, the checks anchor the track every 2 intervals
+        if s[S_TIME] - s[S_ROLL_LAST] < 2.0 * P[P_RINT]:
+            return
+    elif abs(s[S_EIN]) <= P[P_RTRIG] + P[P_RTRIGSH] * v:
+        return
+    # relieve the axle whose wheels are both healthy, alternating
+    first = int(s[S_ROLL_N]) % 2
+    for j in range(2):
+        i = (first + j) % 2
+        if iso[2 * i] == 0.0 and iso[2 * i + 1] == 0.0:
+            s[S_ROLL_AX] = i + 1.0
+            s[S_ROLL_T] = 0.0
+            s[S_ROLL_TQ] = s[S_CMD + i]
+            s[S_ROLL_N] += 1.0
+            return
+
+
+@nb.njit(cache=True)
 def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
           out: np.ndarray) -> None:
     """Check each train's readings (`obs`, the `sensors` observation, scaled) with its
@@ -226,9 +328,9 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
             out[b, j] = obs[b, j]
         dt = P[P_DT]
         if starts[b]:
-            tfb, dev = s[S_TFB], s[S_DEVICE]
+            tfb, dev, ahi, alo = s[S_TFB], s[S_DEVICE], s[S_AHI], s[S_ALO]
             s[:] = 0.0
-            s[S_TFB], s[S_DEVICE] = tfb, dev
+            s[S_TFB], s[S_DEVICE], s[S_AHI], s[S_ALO] = tfb, dev, ahi, alo
             # the first observation is checked too: at the start no brake acts yet, so the
             # wheels roll at the train's speed; the wheels' median (one bad wheel cannot move
             # it) stands in for a radar that disagrees with it, and for a wheel at rest
@@ -253,6 +355,8 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
                 s[S_PREVPHYS + c] = r[c]
             s[S_TIME] = obs[b, I_TIME] * 60.0
             s[S_RVAR] = P[P_RNOISE] ** 2
+            s[S_VIN] = s[S_VREF]
+            s[S_ROLL_LAST] = -1e9
             continue
         s[S_TIME] = obs[b, I_TIME] * 60.0
         for i in range(2):  # the modelled torque: the drive's answer to the last command
@@ -357,14 +461,6 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
                     w_max = r[k]
         w_max *= rho
         w_mean = rho * w_sum / n_w if n_w > 0 else s[S_WPREV]
-        for i in range(2):  # each axle's speed (the timer's slide evidence)
-            k, p = 2 * i, 2 * i + 1
-            if iso[k] == 0.0 and iso[p] == 0.0:
-                s[S_WAX + i] = rho * 0.5 * (r[k] + r[p])
-            elif iso[k] == 0.0 or iso[p] == 0.0:
-                s[S_WAX + i] = rho * (r[k] if iso[k] == 0.0 else r[p])
-            else:
-                s[S_WAX + i] = w_max if w_max >= 0.0 else s[S_VREF]
         # 3. the ground speed
         radar_ok = False
         held = P[P_RPERIOD] > dt + 1e-9 and r[RADAR] == s[S_PREVPHYS + RADAR]
@@ -425,6 +521,8 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
                 < P[P_CAL] and iso[TQ] + iso[TQ + 1] == 0.0:
             s[S_RHO_R] += r[RADAR]
             s[S_RHO_W] += 0.25 * (r[0] + r[1] + r[2] + r[3])
+            s[S_RHO_AX] += 0.5 * (r[0] + r[1])
+            s[S_RHO_AX + 1] += 0.5 * (r[2] + r[3])
             if s[S_RHO_W] > 0.5:
                 s[S_RHO] = s[S_RHO_R] / s[S_RHO_W]
         # 4. the reference speed: the radar where it reads, else the fastest wheel, carried
@@ -432,6 +530,21 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
         v_old = s[S_VREF]
         if radar_ok:
             v_new = v_pred + P[P_KREF] * (r[RADAR] - v_pred)
+        elif iso[RADAR] > 0.0 and s[S_VIN_T0] > 0.0 and iso[ACCEL] == 0.0:
+            # the inertial track, anchored on a rolling axle; no braked wheel is faster
+            # than the train
+            vin = s[S_VIN] - min(max(r[ACCEL] - s[S_BIN], s[S_ALO]), s[S_AHI]) * dt
+            w_ax = max(s[S_WAX], s[S_WAX + 1])
+            if w_max > vin:
+                vin = w_max
+            elif vin < P[P_RMINV]:  # too slow for a rolling check: the faster axle's pull
+                vin += P[P_LOWPULL] * (w_ax - vin)
+            s[S_VIN] = vin + min(max(r[ACCEL] - s[S_BIN], s[S_ALO]), s[S_AHI]) * dt
+            v_new = vin
+        elif iso[RADAR] == 0.0 and r[RADAR] == 0.0 and moving \
+                and max(s[S_WAX], s[S_WAX + 1]) < P[P_RMIN] + 0.25:
+            # below the radar's range: the faster axle pulls the carried speed
+            v_new = v_pred + P[P_LOWPULL] * (max(s[S_WAX], s[S_WAX + 1]) - v_pred)
         elif iso[RADAR] > 0.0 or not moving:
             if w_max >= v_pred:  # the fastest wheel, but a train barely speeds up
                 v_new = min(w_max, v_old + 0.5 * dt)
@@ -439,7 +552,19 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
                 v_new = v_pred + P[P_KDOWN] * (w_max - v_pred) if w_max >= 0.0 else v_pred
         else:
             v_new = v_pred
+        # the reference never changes faster than the train can: the deceleration bounds
+        v_new = min(max(v_new, v_old - s[S_AHI] * dt), v_old - s[S_ALO] * dt)
         s[S_VREF] = max(v_new, 0.0)
+        _inertial_track(s, P, r, iso, radar_ok, held, dt)
+        for i in range(2):  # each axle's speed (the timer's slide evidence)
+            k, p = 2 * i, 2 * i + 1
+            sc = _axle_scale(s, i)
+            if iso[k] == 0.0 and iso[p] == 0.0:
+                s[S_WAX + i] = sc * 0.5 * (r[k] + r[p])
+            elif iso[k] == 0.0 or iso[p] == 0.0:
+                s[S_WAX + i] = sc * (r[k] if iso[k] == 0.0 else r[p])
+            else:
+                s[S_WAX + i] = w_max if w_max >= 0.0 else s[S_VREF]
         w_a = min(dt / 1.0, 1.0)
         s[S_AREF] += w_a * ((v_old - s[S_VREF]) / dt - s[S_AREF])
         s[S_AMEAS] += w_a * (r[ACCEL] - s[S_AMEAS])
@@ -557,6 +682,9 @@ def guard(act: np.ndarray, PR: np.ndarray, S: np.ndarray) -> None:
                         s[S_OVER + i] += dt
                 else:
                     s[S_CFLOOR + i] = 0.0
+        ax = int(s[S_ROLL_AX])
+        if ax > 0 and s[S_FALLBACK] == 0.0:  # a rolling check relieves this axle
+            tq[ax - 1] = min(tq[ax - 1], (1.0 - P[P_RRELIEF]) * s[S_ROLL_TQ])
         if per_axle:
             act[b, 0] = 2.0 * tq[0] / m - 1.0
             act[b, 1] = 2.0 * tq[1] / m - 1.0
@@ -609,6 +737,30 @@ def sensor_parameters() -> np.ndarray:
              for c in SENSOR_CHANNELS]
     return np.array([n["radar_min_speed_m_s"], n["latency_s"], n["radar_period_s"],
                      n["radar_noise_m_s"], n["wheel_noise_m_s"], n["wheel_jitter"], *flags])
+
+
+def decel_bounds(mass_t: float, slope_permille: float, device: bool) -> tuple[float, float]:
+    """The largest and the smallest deceleration (m/s^2) a train can have: every wheel at
+    the best named rail's peak adhesion (dry, mu0 0.55), the magnet's pole-shoe friction and
+    extra wheel load where fitted, the rolling resistance, less the slope's pull; the least,
+    the slope's pull with no brake. The consist's mass and the route map's slope are read
+    with their typical errors (the bound holds for the lighter, steeper, flatter train)."""
+    from envs.physics.params import G0, RAIL_CONDITIONS, TrainParams
+
+    p = TrainParams()
+    mu = max(a.mu0 for a in RAIL_CONDITIONS.values())
+    m_err = NOMINAL["mass_error"]
+    s_err = NOMINAL["slope_error_permille"]
+    n_wheel = p.loco.static_wheel_load_n
+    mag = p.magnet
+    f = 4.0 * mu * (n_wheel + (mag.extra_wheel_load_n if device else 0.0))
+    if device:
+        f += 4.0 * mag.extra_wheel_load_n / math.tan(math.radians(mag.thrust_angle_deg))
+    m_loco = 4.0 * n_wheel / G0
+    m = m_loco + max(mass_t, 0.0) * 1000.0 * (1.0 - m_err)
+    hi = f / m + G0 * p.loco.rolling_resistance - G0 * (slope_permille - s_err) / 1000.0
+    lo = -G0 * (slope_permille + s_err) / 1000.0
+    return hi + 0.2, lo - 0.2  # the accelerometer's bias and noise on top
 
 
 class SupervisorCore:
@@ -668,6 +820,9 @@ class SupervisorCore:
                                                float(obs[b, I_SLOPE]) * OBS_SCALE["slope"],
                                                device)
             self.S[b, S_DEVICE] = 1.0 if device else 0.0
+            self.S[b, S_AHI], self.S[b, S_ALO] = decel_bounds(
+                float(obs[b, I_MASS]) * OBS_SCALE["mass"],
+                float(obs[b, I_SLOPE]) * OBS_SCALE["slope"], device)
         out = np.empty_like(obs)
         check(obs, starts, self.P, self.S, out)
         return out
@@ -683,13 +838,14 @@ class SupervisorCore:
         the time (s since the start) and the reason, when the fallback began (None: never) and
         how long the safety timer held an axle's floor (s)."""
         if self.S.shape[0] <= row:
-            return {"isolated": {}, "fallback_s": None, "timer_s": 0.0}
+            return {"isolated": {}, "fallback_s": None, "timer_s": 0.0, "rolling_checks": 0}
         s = self.S[row]
         iso = {c: {"t_s": float(s[S_ISOT + i]), "reason": REASONS[int(s[S_WHY + i])]}
                for i, c in enumerate(SENSOR_CHANNELS) if s[S_ISO + i] > 0.0}
         return {"isolated": iso,
                 "fallback_s": float(s[S_FALLBACK_T]) if s[S_FALLBACK] > 0.0 else None,
-                "timer_s": float(s[S_OVER] + s[S_OVER + 1])}
+                "timer_s": float(s[S_OVER] + s[S_OVER + 1]),
+                "rolling_checks": int(s[S_ROLL_N])}
 
 
 class Supervisor:
