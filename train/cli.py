@@ -30,6 +30,7 @@ COMMANDS = [
     "train.leaderboard_cmd",
     "train.render_cmd",
     "train.falsify_cmd",
+    "train.zoo_cmd",
 ]
 
 

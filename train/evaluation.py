@@ -131,9 +131,10 @@ def run_episode(policy: Any, env: Any, seed: int, scenario_name: str = "",
 
     if record:
         snap(0.0)
-    start = True
-    while True:
-        action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
+    start, state = True, None
+    while True:  # the state a policy returns (a recurrent one's memory) goes into its next step
+        action, state = policy.predict(obs, state=state, episode_start=np.array([start]),
+                                       deterministic=True)
         start = False
         obs, reward, terminated, truncated, info = env.step(action)
         total += float(reward)
