@@ -378,7 +378,7 @@ import math, multiprocessing as mp
 import gymnasium as gym, numba
 import envs
 
-venv = gym.make_vec("MineTrainBraking-v1", num_envs=4)
+venv = gym.make_vec("MineTrainBraking-v2", num_envs=4)
 venv.reset(seed=0)
 venv.action_space.seed(0)
 for _ in range(3):
@@ -386,7 +386,7 @@ for _ in range(3):
 print("layer", numba.threading_layer())
 
 def child(q):
-    w = gym.make_vec("MineTrainBraking-v1", num_envs=3)
+    w = gym.make_vec("MineTrainBraking-v2", num_envs=3)
     w.reset(seed=1)
     _, r, *_ = w.step(w.action_space.sample())
     q.put(float(r.sum()))
@@ -398,7 +398,7 @@ p.start()
 p.join(timeout=120)
 assert p.exitcode == 0, p.exitcode
 assert math.isfinite(q.get(timeout=10))
-a = gym.vector.AsyncVectorEnv([lambda: gym.make("MineTrainBraking-v1")] * 2, context="fork")
+a = gym.vector.AsyncVectorEnv([lambda: gym.make("MineTrainBraking-v2")] * 2, context="fork")
 a.reset(seed=0)
 _, r, *_ = a.step(a.action_space.sample())
 assert r.shape == (2,)
