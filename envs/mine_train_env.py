@@ -175,7 +175,7 @@ class MineTrainBrakingEnv(gym.Env):
     rejected. See docs/env.md.
 
     ## Version History
-    * v2: the `sensors` observation's distance and distance left from odometry (the
+    * v2 (minebrake 0.4.0): the `sensors` observation's distance and distance left from odometry (the
       ground-speed reading integrated, the wheels bridging it), its slope from the route map
       and its mass from the consist entry, each with a per-episode error; actuator faults on
       the plant (`actuator_faults`), the torque feedback reading the torque the wheels get;

@@ -217,11 +217,18 @@ def test_the_readme_fault_figures_are_the_committed_results():
 #: what each version of the env says it brought, and the CHANGELOG section (release) that must
 #: say it too: version -> {release: [(a phrase of docs/env.md's entry, one of the CHANGELOG's)]}
 VERSION_CLAIMS = {
-    "v1": {"Unreleased": [("sensor model", "sensor model"),
-                          ("sensor faults", "Sensor faults"),
-                          ("5 ms", "5 ms physics step"),
-                          ("`sensor_randomization`", "sensor_randomization"),
-                          ("`fault_randomization`", "fault_randomization")]},
+    "v2": {"Unreleased": [("odometry", "odometry"),
+                          ("`slope_error_permille`", "slope_error_permille"),
+                          ("`mass_error`", "mass_error"),
+                          ("`actuator_faults`", "actuator_faults"),
+                          ("`scale`", "kind `scale`"),
+                          ("groups of channels", "groups of channels"),
+                          ("`DeprecatedEnv`", "DeprecatedEnv")]},
+    "v1": {"0.3.0": [("sensor model", "sensor model"),
+                     ("sensor faults", "Sensor faults"),
+                     ("5 ms", "5 ms physics step"),
+                     ("`sensor_randomization`", "sensor_randomization"),
+                     ("`fault_randomization`", "fault_randomization")]},
     "v0": {"0.2.0": [("6 000 N m/s", "fast release"),
                      ("solves each wheel's creep force implicitly", "creep force implicitly"),
                      ("load transfer", "load transfer"),
@@ -231,6 +238,8 @@ VERSION_CLAIMS = {
                      ("past the adhesion peak", "adhesion peak")],
            "0.1.0": [("initial version", "MineTrainBraking-v0")]},
 }
+#: the release a CHANGELOG section ships as (the [Unreleased] section is the coming one)
+RELEASES_OF = {"Unreleased": "0.4.0"}
 
 
 def _changelog_sections() -> dict[str, str]:
@@ -254,21 +263,41 @@ def test_each_version_history_entry_matches_the_changelog():
     history, changelog = _version_history(), _changelog_sections()
     assert list(history) == [f"v{k}" for k in range(int(ENV_ID.rsplit("-v", 1)[1]), -1, -1)]
     assert set(history) == set(VERSION_CLAIMS)
-    releases_of = {"Unreleased": "0.3.0"}
     for version, by_release in VERSION_CLAIMS.items():
         entry = history[version]
         for release, claims in by_release.items():
-            assert f"{releases_of.get(release, release)}" in entry.split(":")[0], \
-                f"{version} does not name minebrake {release}"
+            assert release in changelog, f"CHANGELOG has no section [{release}]"
+            assert RELEASES_OF.get(release, release) in entry.split(":")[0], \
+                f"{version} does not name minebrake {RELEASES_OF.get(release, release)}"
             for doc_phrase, changelog_phrase in claims:
                 assert doc_phrase in entry, f"{version}: {doc_phrase!r} missing"
                 assert changelog_phrase.lower() in changelog[release].lower(), \
                     f"CHANGELOG [{release}] does not say {changelog_phrase!r}"
-    # a change of 0.2.0 is not claimed for v1
-    v1 = history["v1"]
-    for doc_phrase, _ in VERSION_CLAIMS["v0"]["0.2.0"]:
-        if doc_phrase not in VERSION_CLAIMS["v1"]["Unreleased"]:
-            assert doc_phrase not in v1, f"v1 claims {doc_phrase!r}, a change of 0.2.0 (v0)"
+    # a version claims no change that an earlier version's release brought
+    versions = list(VERSION_CLAIMS)  # newest first
+    for i, version in enumerate(versions):
+        own = {p for claims in VERSION_CLAIMS[version].values() for p, _ in claims}
+        for older in versions[i + 1:]:
+            for claims in VERSION_CLAIMS[older].values():
+                for doc_phrase, _ in claims:
+                    if doc_phrase not in own:
+                        assert doc_phrase not in history[version], \
+                            f"{version} claims {doc_phrase!r}, a change of {older}"
+
+
+def test_the_changelog_names_each_release_and_the_unreleased_version():
+    """The CHANGELOG's header names the commit of every release it lists, and the [Unreleased]
+    section is the version pyproject.toml and CITATION.cff give."""
+    text = _text("CHANGELOG.md")
+    releases = re.findall(r"^## \[(\d+\.\d+\.\d+)\] - \d{4}-\d{2}-\d{2}$", text, re.M)
+    assert releases[:3] == ["0.3.0", "0.2.0", "0.1.0"]
+    head = _flat(text[:text.index("## [")])
+    for release in releases:
+        assert re.search(rf"{re.escape(release)} is [0-9a-f]{{7}}", head), release
+    coming = RELEASES_OF["Unreleased"]
+    assert re.search(rf'^version = "{re.escape(coming)}\.dev\d+"$', _text("pyproject.toml"), re.M)
+    assert re.search(rf"^version: {re.escape(coming)}\.dev\d+$", _text("CITATION.cff"), re.M)
+    assert f"{coming}.dev" in _changelog_sections()["Unreleased"]
 
 
 def test_the_env_docstring_history_names_the_same_releases():
@@ -276,6 +305,9 @@ def test_the_env_docstring_history_names_the_same_releases():
 
     doc = m.MineTrainBrakingEnv.__doc__
     hist = doc[doc.index("## Version History"):]
+    assert "v2 (minebrake 0.4.0)" in hist
     assert "v1 (minebrake 0.3.0)" in hist and "v0 (minebrake 0.1.0 and 0.2.0)" in hist
-    v1 = hist[:hist.index("* v0")]
+    v2 = hist[:hist.index("* v1")]
+    assert "odometry" in v2 and "actuator_faults" in v2 and "5 ms" not in v2
+    v1 = hist[hist.index("* v1"):hist.index("* v0")]
     assert "load transfer" not in v1 and "creep" not in v1 and "release" not in v1
