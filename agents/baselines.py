@@ -156,7 +156,8 @@ def env_sim(env: Any) -> Any:
                          "pass env= to load_policy or the constructor")
     sim = getattr(getattr(env, "unwrapped", env), "sim", None)
     if sim is None:
-        raise ValueError(f"{env!r} has no .unwrapped.sim; privileged baselines need MineTrainBraking-v1")
+        raise ValueError(f"{env!r} has no .unwrapped.sim; privileged baselines need the single "
+                         "env (envs.registration.ENV_ID)")
     return sim
 
 

@@ -1,7 +1,7 @@
-"""Native batched MineTrainBraking-v1: N trains stepped in one compiled call.
+"""Native batched MineTrainBraking-v2: N trains stepped in one compiled call.
 
 `MineTrainBrakingVectorEnv` is a `gymnasium.vector.VectorEnv` (the registered
-``vector_entry_point``, so ``gymnasium.make_vec("MineTrainBraking-v1", num_envs=64)``
+``vector_entry_point``, so ``gymnasium.make_vec("MineTrainBraking-v2", num_envs=64)``
 builds it). It runs the same state machine as the single env (:class:`envs.core.BrakingCore`
 with N rows) and adds only autoreset and per-train generators, seeded as `SyncVectorEnv`
 seeds its copies (``seed + i``): the batched env and N single envs give identical
@@ -94,7 +94,7 @@ def _positive_int(name: str, value: Any) -> int:
 
 
 class MineTrainBrakingVectorEnv(VectorEnv):
-    """`num_envs` MineTrainBraking-v1 trains in one batch; kwargs as the single env's."""
+    """`num_envs` MineTrainBraking-v2 trains in one batch; kwargs as the single env's."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10,
                 "autoreset_mode": AutoresetMode.NEXT_STEP}

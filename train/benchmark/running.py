@@ -228,6 +228,15 @@ def case_blocks(cases: Sequence[Case]) -> list[list[Case]]:
     return out
 
 
+def case_feasible(case: Case) -> bool:
+    """Whether the oracle stops `case` within 40 m without lock-up: for a case with actuator
+    faults the oracle that knows them (a bound for the faulty train), else the fault-free
+    oracle (a sensor fault does not change what the train can do). Cached per case."""
+    from agents.baselines import feasible
+
+    return bool(feasible(make_scenario(case.config), case.env_kwargs.get("actuator_faults")))
+
+
 def run_cases(task: tuple[Any, ...]) -> list[dict[str, Any]]:
     """Every policy on every case of the task ``(policies, cases[, import_roots[, batched]])``:
     one row per episode, ordered by case and policy. The import roots
@@ -235,7 +244,6 @@ def run_cases(task: tuple[Any, ...]) -> list[dict[str, Any]]:
     custom controllers' modules. `batched` (default True): each policy's episodes of the
     task as the rows of batched envs (`train.batched.run_episodes`); False: one case at a
     time on a single env (the reference; the same episodes)."""
-    from agents.baselines import feasible
     from agents.custom import add_import_roots
 
     from ..batched import Job, run_episodes, takes_batches
@@ -267,11 +275,11 @@ def run_cases(task: tuple[Any, ...]) -> list[dict[str, Any]]:
             jobs = [Job(c.config, c.seed, c.id, _case_env_kwargs(policy, c)) for c in cases]
             runs.append((label, run_episodes(policy, jobs, label)))
         for i, case in enumerate(cases):
-            feas = bool(feasible(make_scenario(case.config)))  # cached by the episodes
+            feas = case_feasible(case)
             rows.extend(_row(case, label, feas, eps[i]) for label, eps in runs)
         return rows
     for case in cases:
-        feas = bool(feasible(make_scenario(case.config)))  # once per case (then cached)
+        feas = case_feasible(case)  # once per case (then cached)
         for spec in specs:
             policy, label = load(spec)
             env = make_env(case.config, **_policy_env_kwargs(policy, _case_env_kwargs(policy,
