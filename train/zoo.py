@@ -50,6 +50,9 @@ HYPERPARAMS_DIR = ZOO_DIR / "hyperparams"
 SETTINGS_PATH = ZOO_DIR / "settings.yml"
 #: the markers of the table in a page (docs/leaderboard.md)
 BEGIN, END = "<!-- zoo:begin -->", "<!-- zoo:end -->"
+#: the stored results of the reference table that docs/leaderboard.md shows (minebrake zoo's
+#: zoo.json of the full budget, copied here)
+STORED_RESULTS = ZOO_DIR / "results.json"
 #: the results file's format tag
 FORMAT = "minebrake-zoo"
 #: RL Zoo's keys that are no argument of the algorithm
@@ -252,10 +255,12 @@ def model_label(name: str, seed: int) -> str:
 
 
 def rl_zoo_command(name: str, seed: int, timesteps: int) -> str:
-    """The RL Zoo command that trains the same recipe (its own env stack and layout)."""
+    """The RL Zoo command that trains the same recipe (its own env stack and layout; no
+    evaluation env during training, which RL Zoo would build without the recipe's env_kwargs)."""
     recipe = load_settings()["recipes"][name]
     return (f"python -m rl_zoo3.train --algo {recipe['algo']} --env {ENV_ID} --gym-packages envs "
-            f"--conf-file train/zoo/hyperparams/{recipe['file']} -n {timesteps} --seed {seed}")
+            f"--conf-file train/zoo/hyperparams/{recipe['file']} -n {timesteps} --seed {seed} "
+            "--eval-freq -1")
 
 
 def train_run(name: str, seed: int, timesteps: int, out: str | os.PathLike,
@@ -484,10 +489,14 @@ def default_backend(workers: int) -> str:
 
 
 def zoo_command(names: Sequence[str], seeds: Sequence[int], timesteps: int,
-                cases: Sequence[int]) -> str:
-    """The command that recreates the rows of `names`."""
-    return shlex.join(["minebrake", "zoo", "--algos", *names, "--seeds", *map(str, seeds),
-                       "--timesteps", str(timesteps), "--cases", *map(str, cases)])
+                cases: Sequence[int], references: Sequence[str] | None = None) -> str:
+    """The command that recreates the rows of `names` (with `references` where they are not
+    the settings' own)."""
+    args = ["minebrake", "zoo", "--algos", *names, "--seeds", *map(str, seeds),
+            "--timesteps", str(timesteps), "--cases", *map(str, cases)]
+    if references is not None and list(references) != list(load_settings()["references"]):
+        args += ["--references", *references]
+    return shlex.join(args)
 
 
 def run_zoo(names: Sequence[str], seeds: Sequence[int], timesteps: int,
@@ -495,7 +504,10 @@ def run_zoo(names: Sequence[str], seeds: Sequence[int], timesteps: int,
             resume: bool = False, workers: int = 1, backend: str | None = None,
             progress: bool = True, command: str | None = None) -> dict[str, Any]:
     """Train and evaluate every recipe x seed into `out` (skipping what is on disk with
-    `resume`), then write ``zoo.json`` and ``zoo.md``; returns the results."""
+    `resume`), then write ``zoo.json`` and ``zoo.md``; returns the results. The results'
+    ``command`` recreates the table; `command` is stored as its ``invocation`` (the command
+    line that ran); ``wall_s`` is this invocation's wall time, ``compute_s`` the sum of every
+    run's and reference's training and evaluation (the whole table on one core)."""
     known = recipe_names()
     bad = [n for n in names if n not in known]
     if bad or not names:
@@ -540,7 +552,8 @@ def run_zoo(names: Sequence[str], seeds: Sequence[int], timesteps: int,
         if bar is not None:
             bar.close()
     results = collect(out, names, seeds, timesteps, cases, references,
-                      command or zoo_command(names, seeds, timesteps, cases))
+                      zoo_command(names, seeds, timesteps, cases, references))
+    results["meta"]["invocation"] = command
     results["meta"]["wall_s"] = time.perf_counter() - t0
     results["meta"]["workers"], results["meta"]["backend"] = workers, backend
     write_results(results, out)
@@ -572,7 +585,7 @@ def _row_metrics(summary: Mapping[str, Any], rows: Sequence[Mapping[str, Any]],
     m = summary["all"][label]
     return {"success": m["feasible_success_rate"], "paired_stop": m["paired_stop_ratio"],
             "lockups": m["feasible_lockups"], "cost": episode_cost(rows, label),
-            "feasible_cases": m["feasible_cases"], "cases": m["cases"]}
+            "feasible_episodes": m["feasible_cases"], "episodes": m["cases"]}
 
 
 def collect(out: str | os.PathLike, names: Sequence[str], seeds: Sequence[int],
@@ -588,8 +601,10 @@ def collect(out: str | os.PathLike, names: Sequence[str], seeds: Sequence[int],
     settings = load_settings()
     rows_out: list[dict[str, Any]] = []
     refs_out: list[dict[str, Any]] = []
+    compute = 0.0  # every training once, every evaluation and reference run, seconds
     for n in cases:
         ref = json.loads(references_path(out, n).read_text())
+        compute += float(ref["eval_wall_s"])
         oracle = [r for r in ref["rows"] if r["policy"] == REFERENCE]
         ref_summary = summarize(ref["rows"])
         for spec in [*references, REFERENCE]:
@@ -609,6 +624,8 @@ def collect(out: str | os.PathLike, names: Sequence[str], seeds: Sequence[int],
                     per_seed[e].append(_row_metrics(summary, ev["rows"], label))
                 walls.append(meta.get("train_wall_s"))
                 evals.append(ev["eval_wall_s"])
+                compute += float(ev["eval_wall_s"]) + (float(meta.get("train_wall_s") or 0.0)
+                                                       if n == cases[0] else 0.0)
             for e in EVALUATIONS:
                 ms = per_seed[e]
                 rows_out.append({
@@ -623,7 +640,7 @@ def collect(out: str | os.PathLike, names: Sequence[str], seeds: Sequence[int],
             "suites": list(SUITES), "cases": list(cases), "recipes": list(names),
             "seeds": list(seeds), "timesteps": timesteps, "references": list(references),
             "command": command, "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "machine": machine()}
+            "compute_s": compute, "machine": machine()}
     return {"meta": meta, "rows": rows_out, "references": refs_out}
 
 
@@ -662,6 +679,15 @@ def _steps(n: int) -> str:
     return f"{n / 1e6:g}M" if n >= 1e6 else f"{n / 1e3:g}k" if n >= 1e3 else str(n)
 
 
+def _wall(seconds: float) -> str:
+    """A wall time in s, min or h."""
+    if seconds < 60:
+        return f"{seconds:.0f} s"
+    if seconds < 3600:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.2f} h"
+
+
 def _one(v: Any, signed: bool = False, pct: bool = True) -> str:
     if v is None:
         return "-"
@@ -691,7 +717,7 @@ def render_markdown(results: Mapping[str, Any]) -> str:
         for r in (r for r in results["rows"] if r["cases"] == n):
             lockups = ", ".join("-" if v is None else str(v) for v in r["lockups"]["values"])
             wall = r["train_wall_s"]
-            train = "-" if wall["mean"] is None else f"{wall['mean'] / 60:.1f} min"
+            train = "-" if wall["mean"] is None else _wall(wall["mean"])
             lines.append(f"| {r['label']} | {r['evaluation']} | {_pct(r['success'])} | "
                          f"{_pct(r['paired_stop'], signed=True)} | {lockups} | "
                          f"{_num(r['cost'])} | {train} | {_steps(r['timesteps'])} |")
@@ -705,7 +731,12 @@ def render_markdown(results: Mapping[str, Any]) -> str:
         cmd = next(r["command"] for r in results["rows"] if r["recipe"] == name)
         label = next(r["label"] for r in results["rows"] if r["recipe"] == name)
         lines.append(f"- {label}: `{cmd}`")
-    lines.append(f"- the whole table: `{meta['command']}`")
+    whole = f"- the whole table: `{meta['command']}`"
+    if meta.get("compute_s") is not None:
+        cpu = (meta.get("machine") or {}).get("cpu", "the machine of the results")
+        whole += (f" ({_wall(meta['compute_s'])} of training and evaluation one run after "
+                  f"another on one core of {cpu}; --workers spreads the runs over cores)")
+    lines.append(whole)
     return "\n".join(lines) + "\n"
 
 

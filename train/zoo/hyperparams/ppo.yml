@@ -1,7 +1,11 @@
 # PPO (Stable-Baselines3) learning the torque and the magnet end to end from `sensors`, what a
 # locomotive measures. RL Zoo format; trains unmodified with
 #   python -m rl_zoo3.train --algo ppo --env MineTrainBraking-v2 --gym-packages envs \
-#     --conf-file train/zoo/hyperparams/ppo.yml
+#     --conf-file train/zoo/hyperparams/ppo.yml --eval-freq -1
+# (RL Zoo builds its evaluation env without a recipe's env_kwargs, from --eval-env-kwargs
+# only: that env would have the `full` observation and the first evaluation fail. --eval-freq
+# -1 leaves it out, as minebrake zoo does (it evaluates on the benchmark); to keep it, pass
+# --eval-env-kwargs observation:"'sensors'" reward_weights:"dict(stop_margin=100.0)".)
 # Sources: every value is train/config/ppo.yaml's (the project's PPO for this env: episodes of
 # 50-400 control steps with the reward mostly at their end, hence gamma 0.998 and rollouts of
 # 16 envs x 256 steps; a small initial action std, log_std_init -1, keeps early exploration from

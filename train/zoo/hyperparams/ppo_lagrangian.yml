@@ -3,7 +3,11 @@
 # locked), the multiplier raised or lowered after every rollout by dual ascent toward the cost
 # limit (mean locked control steps per episode). RL Zoo format; trains unmodified with
 #   python -m rl_zoo3.train --algo ppo --env MineTrainBraking-v2 --gym-packages envs \
-#     --conf-file train/zoo/hyperparams/ppo_lagrangian.yml
+#     --conf-file train/zoo/hyperparams/ppo_lagrangian.yml --eval-freq -1
+# (RL Zoo builds its evaluation env without a recipe's env_kwargs, from --eval-env-kwargs
+# only: that env would have the `full` observation and the first evaluation fail. --eval-freq
+# -1 leaves it out, as minebrake zoo does (it evaluates on the benchmark); to keep it, pass
+# --eval-env-kwargs observation:"'sensors'" reward_weights:"dict(stop_margin=100.0, lock=0.0)".)
 # Sources: every learner value is ppo.yml's; the cost limit 1.0 (0.1 s of lock-up per episode)
 # and the multiplier's step 0.02 (reward per locked step, per locked step over the limit;
 # the env's own lock-up weight is 2 per locked step) are train/lagrangian.py's defaults,

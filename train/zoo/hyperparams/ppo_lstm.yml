@@ -2,7 +2,11 @@
 # from `sensors`, with an LSTM that can carry what one observation does not show (the rail's
 # adhesion felt over the last steps). RL Zoo format; trains unmodified with
 #   python -m rl_zoo3.train --algo ppo_lstm --env MineTrainBraking-v2 --gym-packages envs \
-#     --conf-file train/zoo/hyperparams/ppo_lstm.yml
+#     --conf-file train/zoo/hyperparams/ppo_lstm.yml --eval-freq -1
+# (RL Zoo builds its evaluation env without a recipe's env_kwargs, from --eval-env-kwargs
+# only: that env would have the `full` observation and the first evaluation fail. --eval-freq
+# -1 leaves it out, as minebrake zoo does (it evaluates on the benchmark); to keep it, pass
+# --eval-env-kwargs observation:"'sensors'" reward_weights:"dict(stop_margin=100.0)".)
 # Sources: the rollout, horizon and optimiser of ppo.yml (the project's PPO); the recurrent
 # network of RL Zoo's ppo_lstm recipes for continuous control (BipedalWalker-v3,
 # PendulumNoVel-v1: ortho_init False, ReLU, an LSTM of 64 units for the actor and one for the

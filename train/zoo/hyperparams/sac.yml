@@ -1,7 +1,11 @@
 # SAC (Stable-Baselines3) learning the torque and the magnet end to end from `sensors`. RL Zoo
 # format; trains unmodified with
 #   python -m rl_zoo3.train --algo sac --env MineTrainBraking-v2 --gym-packages envs \
-#     --conf-file train/zoo/hyperparams/sac.yml
+#     --conf-file train/zoo/hyperparams/sac.yml --eval-freq -1
+# (RL Zoo builds its evaluation env without a recipe's env_kwargs, from --eval-env-kwargs
+# only: that env would have the `full` observation and the first evaluation fail. --eval-freq
+# -1 leaves it out, as minebrake zoo does (it evaluates on the benchmark); to keep it, pass
+# --eval-env-kwargs observation:"'sensors'" reward_weights:"dict(stop_margin=100.0)".)
 # Sources: train/config/sac.yaml (the project's SAC) for every learner value, which follow RL
 # Zoo's SAC of BipedalWalker-v3 (learning rate 7.3e-4, buffer 3e5, batch 256, tau 0.02, automatic
 # entropy, 10000 -> 5000 random steps first) with a longer horizon (gamma 0.995: the reward comes

@@ -1,7 +1,11 @@
 # TD3 (Stable-Baselines3) learning the torque and the magnet end to end from `sensors`. RL Zoo
 # format; trains unmodified with
 #   python -m rl_zoo3.train --algo td3 --env MineTrainBraking-v2 --gym-packages envs \
-#     --conf-file train/zoo/hyperparams/td3.yml
+#     --conf-file train/zoo/hyperparams/td3.yml --eval-freq -1
+# (RL Zoo builds its evaluation env without a recipe's env_kwargs, from --eval-env-kwargs
+# only: that env would have the `full` observation and the first evaluation fail. --eval-freq
+# -1 leaves it out, as minebrake zoo does (it evaluates on the benchmark); to keep it, pass
+# --eval-env-kwargs observation:"'sensors'" reward_weights:"dict(stop_margin=100.0)".)
 # Sources: train/config/td3.yaml (the project's TD3) for every learner value: RL Zoo's TD3 of the
 # continuous-control envs (learning rate 1e-3, Gaussian action noise of std 0.1: RL Zoo's
 # noise_type / noise_std, the project file's action_noise_std) with the project's horizon
