@@ -111,8 +111,8 @@ SETTINGS: dict[str, tuple[float, str, str]] = {
                 "each rolling axle ..."),
     "creep_ramp_nm_s": (300.0, "N m/s", "... at this rate, from the torque commanded, until "
                         "the train slows again"),
-    "low_pull": (0.2, "1", "below the radar's range or the rolling checks' speed, the weight "
-                 "a sample of the faster axle's speed on the carried reference"),
+    "low_pull": (0.2, "1", "below the radar's range, the weight a sample of the faster "
+                 "axle's speed on the carried reference"),
     "roll_trigger_m_s": (0.05, "m/s", "the ground speed this far ..."),
     "roll_trigger_share": (0.02, "1", "... plus this share of it from the inertial track (the "
                            "accelerometer's speed since the last rolling check) starts a "
@@ -121,8 +121,8 @@ SETTINGS: dict[str, tuple[float, str, str]] = {
     "roll_s": (0.3, "s", "... for this long (longer while its wheels still spin up, at most "
                "twice), then compares the axle's speed with the ground speed"),
     "roll_interval_s": (2.0, "s", "the shortest time between two rolling checks"),
-    "roll_min_speed_m_s": (99.0, "m/s", "rolling checks run above this reference speed"),
-    "roll_tol_m_s": (0.08, "m/s", "a ground speed (its recent updates, filtered) this far ..."),
+    "roll_min_speed_m_s": (1.2, "m/s", "rolling checks run above this reference speed"),
+    "roll_tol_m_s": (0.05, "m/s", "a ground speed (its recent updates, filtered) this far ..."),
     "roll_tol_share": (0.03, "1", "... plus this share of it (and the change over the slowest "
                        "radar's update) from the rolling axle in two checks in a row, one on "
                        "each axle, is faulty"),
@@ -148,6 +148,7 @@ _IX = {name: i for i, name in enumerate(SETTINGS)}  # a setting's slot in a para
     "creep_ramp_nm_s", "roll_trigger_m_s", "roll_trigger_share", "roll_relief", "roll_s",
     "roll_interval_s", "roll_min_speed_m_s", "roll_tol_m_s", "roll_tol_share",
     "roll_bias_gain", "low_pull"))
+
 # then what bind() reads off the env (the control step, the torque range), the drive's nominal
 # dynamics and the sensors' datasheet (DATASHEET)
 (P_DT, P_MAXTQ, P_TAU, P_RISE, P_RELEASE, P_RMIN, P_LAT, P_RPERIOD, P_RNOISE, P_WNOISE,
@@ -191,7 +192,12 @@ S_CFLOOR = S_WVAR + 13  # 2: the creep guard's torque floor per axle, N m
                                                                           S_WVAR + 26)
 S_RHO_AX = S_WVAR + 26  # 2: each axle's wheel sums in the calibration
 S_ROLL_BAD = S_WVAR + 28  # rolling checks in a row that found the radar away
-NS = S_WVAR + 29
+# 2 each: the torque the controller's command alone asked for (before a rolling check's
+# relief), the drive's modelled answer to it and that a step before: a relieved axle's
+# feedback may read anything between the relieved and the unrelieved model
+S_CMDU, S_THATU, S_THATU_PREV = S_WVAR + 29, S_WVAR + 31, S_WVAR + 33
+S_MANYUP = S_WVAR + 35  # samples in a row with three or more wheels above the reference
+NS = S_WVAR + 36
 
 _OBS = {n: i for i, n in enumerate(SENSOR_OBS_NAMES)}
 #: the observation index and scale of each sensor channel
@@ -248,7 +254,7 @@ def _axle_scale(s: np.ndarray, i: int) -> float:
 
 @nb.njit(cache=True)
 def _inertial_track(s: np.ndarray, P: np.ndarray, r: np.ndarray, iso: np.ndarray,
-                    radar_ok: bool, held: bool, dt: float) -> None:
+                    radar_ok: bool, held: bool, dt: float, w_max: float) -> None:
     """The inertial track and the rolling check. The track is the speed the accelerometer
     carries (less the bias the rolling checks measured, within the physical deceleration
     bounds) from the last rolling check; where the ground speed parts from it by more than
@@ -258,8 +264,9 @@ def _inertial_track(s: np.ndarray, P: np.ndarray, r: np.ndarray, iso: np.ndarray
     a = r[ACCEL] if iso[ACCEL] == 0.0 else s[S_AREF] + s[S_BIN]
     a = min(max(a - s[S_BIN], s[S_ALO]), s[S_AHI])
     s[S_VIN] = max(s[S_VIN] - a * dt, 0.0)
-    if radar_ok and not held:
-        s[S_EIN] += 0.5 * ((r[RADAR] - s[S_VIN]) - s[S_EIN])
+    if radar_ok and not held:  # a fresh update is on average half a control step older
+        # than the wheels' readings (it came in some time since the last sample)
+        s[S_EIN] += 0.5 * ((r[RADAR] - 0.5 * dt * a - s[S_VIN]) - s[S_EIN])
     v = s[S_VREF]
     ax = int(s[S_ROLL_AX])
     if ax > 0:  # a check runs: the verdict once the relieved axle rolls
@@ -273,13 +280,19 @@ def _inertial_track(s: np.ndarray, P: np.ndarray, r: np.ndarray, iso: np.ndarray
             # their noise, the calibration and the age of the slowest radar's update; two
             # checks in a row, on both axles, must find it away (a relieved axle that still
             # slides, or a noisy update, is not enough)
-            tol = P[P_RTOL] + P[P_RTOLSH] * w + (P[P_RPERIOD] + P[P_LAT]) * abs(a)
+            tol = P[P_RTOL] + P[P_RTOLSH] * w + 0.5 * dt * abs(a)
             rv = s[S_VIN] + s[S_EIN] if iso[RADAR] == 0.0 and s[S_EIN] != 0.0 else -1.0
             again = False
             if rv > 0.0 and abs(rv - w) > tol:
                 s[S_ROLL_BAD] += 1.0
                 if s[S_ROLL_BAD] >= 2.0:
                     _isolate(s, RADAR, R_ROLLING)
+                    # the wheels' calibration onto the radar's scale took the lying radar's
+                    # readings: dropped (the nominal diameter again); the rolling axle is the
+                    # train's speed, the reference starts there
+                    s[S_RHO] = 1.0
+                    s[S_RHO_AX] = s[S_RHO_AX + 1] = 0.0
+                    s[S_VREF] = min(s[S_VREF], 0.5 * (r[k] + r[p]))
                 else:
                     again = True
             else:
@@ -295,10 +308,15 @@ def _inertial_track(s: np.ndarray, P: np.ndarray, r: np.ndarray, iso: np.ndarray
         return
     if s[S_FALLBACK] > 0.0 or v < P[P_RMINV] or s[S_TIME] - s[S_ROLL_LAST] < P[P_RINT]:
         return
-    if iso[RADAR] > 0.0:  # without the radar, the checks anchor the track every 2 intervals
-        if s[S_TIME] - s[S_ROLL_LAST] < 2.0 * P[P_RINT]:
-            return
-    elif abs(s[S_EIN]) <= P[P_RTRIG] + P[P_RTRIGSH] * v:
+    if iso[RADAR] > 0.0:  # without the radar there is nothing to check (the reference is
+        return  # the fastest wheel's, pulled down by the accelerometer)
+    # the trigger: the ground speed away from the inertial track, or below the fastest wheel
+    # by more than the calibration's error may put it there (a braked wheel is never faster
+    # than the train; this sees a radar drifting down at the rate the accelerometer's bias
+    # hides from the track)
+    trig = P[P_RTRIG] + P[P_RTRIGSH] * v
+    if abs(s[S_EIN]) <= trig and not (
+            radar_ok and w_max - r[RADAR] > trig + 2.0 * P[P_RTOLSH] * v):
         return
     # relieve the axle whose wheels are both healthy, alternating
     first = int(s[S_ROLL_N]) % 2
@@ -350,6 +368,7 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
             s[S_WPREV] = 0.25 * (r[0] + r[1] + r[2] + r[3])
             for i in range(2):
                 s[S_THAT + i] = s[S_THAT_PREV + i] = r[TQ + i]
+                s[S_THATU + i] = s[S_THATU_PREV + i] = r[TQ + i]
             for c in range(NSC):
                 s[S_PREV + c] = obs[b, OBS_INDEX[c]]
                 s[S_PREVPHYS + c] = r[c]
@@ -362,6 +381,8 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
         for i in range(2):  # the modelled torque: the drive's answer to the last command
             s[S_THAT_PREV + i] = s[S_THAT + i]
             s[S_THAT + i] = _actuator(s[S_THAT + i], s[S_CMD + i], P)
+            s[S_THATU_PREV + i] = s[S_THATU + i]
+            s[S_THATU + i] = _actuator(s[S_THATU + i], s[S_CMDU + i], P)
         iso = s[S_ISO:S_ISO + NSC]
         reject = np.zeros(NSC, dtype=np.bool_)  # this sample is implausible: its stand-in reads
         for c in range(NSC):
@@ -444,13 +465,29 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
                 bad = k if abs(r[k] - e) > abs(r[p] - e) else p
                 _isolate(s, bad, R_PAIR)
         if iso[RADAR] == 0.0:
+            # a wheel above the train; but three or more wheels above the reference say the
+            # reference (the ground speed) is low: no single fault lifts three wheels
+            n_up, n_ok = 0, 0
             for k in range(4):
-                if iso[k] == 0.0 and r[k] * rho > v_pred * (1.0 + P[P_ABOVESH]) + P[P_ABOVE]:
+                if iso[k] == 0.0:
+                    n_ok += 1
+                    if r[k] * rho > v_pred * (1.0 + P[P_ABOVESH]) + P[P_ABOVE]:
+                        n_up += 1
+            many = n_up >= 3
+            for k in range(4):
+                if not many and iso[k] == 0.0 \
+                        and r[k] * rho > v_pred * (1.0 + P[P_ABOVESH]) + P[P_ABOVE]:
                     s[S_ABOVEN + k] += 1.0
                 else:
                     s[S_ABOVEN + k] = 0.0
                 if s[S_ABOVEN + k] >= P[P_ABOVEN]:
                     _isolate(s, k, R_ABOVE)
+            if many:
+                s[S_MANYUP] += 1.0
+                if s[S_MANYUP] >= P[P_ABOVEN]:
+                    _isolate(s, RADAR, R_BELOW)
+            else:
+                s[S_MANYUP] = 0.0
         # the fastest healthy wheel and their mean, on the radar's scale
         w_max, w_sum, n_w = -1.0, 0.0, 0
         for k in range(4):
@@ -530,17 +567,6 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
         v_old = s[S_VREF]
         if radar_ok:
             v_new = v_pred + P[P_KREF] * (r[RADAR] - v_pred)
-        elif iso[RADAR] > 0.0 and s[S_VIN_T0] > 0.0 and iso[ACCEL] == 0.0:
-            # the inertial track, anchored on a rolling axle; no braked wheel is faster
-            # than the train
-            vin = s[S_VIN] - min(max(r[ACCEL] - s[S_BIN], s[S_ALO]), s[S_AHI]) * dt
-            w_ax = max(s[S_WAX], s[S_WAX + 1])
-            if w_max > vin:
-                vin = w_max
-            elif vin < P[P_RMINV]:  # too slow for a rolling check: the faster axle's pull
-                vin += P[P_LOWPULL] * (w_ax - vin)
-            s[S_VIN] = vin + min(max(r[ACCEL] - s[S_BIN], s[S_ALO]), s[S_AHI]) * dt
-            v_new = vin
         elif iso[RADAR] == 0.0 and r[RADAR] == 0.0 and moving \
                 and max(s[S_WAX], s[S_WAX + 1]) < P[P_RMIN] + 0.25:
             # below the radar's range: the faster axle pulls the carried speed
@@ -555,7 +581,7 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
         # the reference never changes faster than the train can: the deceleration bounds
         v_new = min(max(v_new, v_old - s[S_AHI] * dt), v_old - s[S_ALO] * dt)
         s[S_VREF] = max(v_new, 0.0)
-        _inertial_track(s, P, r, iso, radar_ok, held, dt)
+        _inertial_track(s, P, r, iso, radar_ok, held, dt, w_max)
         for i in range(2):  # each axle's speed (the timer's slide evidence)
             k, p = 2 * i, 2 * i + 1
             sc = _axle_scale(s, i)
@@ -591,7 +617,10 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
                 continue
             e0 = s[S_THAT + i]
             e1 = (1.0 - lam) * s[S_THAT + i] + lam * s[S_THAT_PREV + i]
-            expect = min(max(r[c], min(e0, e1)), max(e0, e1))
+            u0 = s[S_THATU + i]
+            u1 = (1.0 - lam) * s[S_THATU + i] + lam * s[S_THATU_PREV + i]
+            lo_e, hi_e = min(e0, e1, u0, u1), max(e0, e1, u0, u1)
+            expect = min(max(r[c], lo_e), hi_e)
             if abs(r[c] - expect) > max(P[P_TQ], P[P_TQSH] * expect):
                 s[S_TQN + i] += 1.0
                 reject[c] = True
@@ -682,15 +711,20 @@ def guard(act: np.ndarray, PR: np.ndarray, S: np.ndarray) -> None:
                         s[S_OVER + i] += dt
                 else:
                     s[S_CFLOOR + i] = 0.0
-        ax = int(s[S_ROLL_AX])
-        if ax > 0 and s[S_FALLBACK] == 0.0:  # a rolling check relieves this axle
-            tq[ax - 1] = min(tq[ax - 1], (1.0 - P[P_RRELIEF]) * s[S_ROLL_TQ])
-        if per_axle:
-            act[b, 0] = 2.0 * tq[0] / m - 1.0
-            act[b, 1] = 2.0 * tq[1] / m - 1.0
-        else:
+        if not per_axle:  # one torque for both axles
             tq[1] = tq[0] = max(tq[0], tq[1])
-            act[b, 0] = 2.0 * tq[0] / m - 1.0
+        s[S_CMDU] = tq[0]
+        s[S_CMDU + 1] = tq[1]
+        ax = int(s[S_ROLL_AX])
+        if ax > 0 and s[S_FALLBACK] == 0.0:  # a rolling check relieves this axle (with one
+            # torque for both, both axles)
+            relieved = min(tq[ax - 1], (1.0 - P[P_RRELIEF]) * s[S_ROLL_TQ])
+            tq[ax - 1] = relieved
+            if not per_axle:
+                tq[2 - ax] = relieved
+        act[b, 0] = 2.0 * tq[0] / m - 1.0
+        if per_axle:
+            act[b, 1] = 2.0 * tq[1] / m - 1.0
         s[S_CMD] = tq[0]
         s[S_CMD + 1] = tq[1]
 

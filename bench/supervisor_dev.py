@@ -6,6 +6,12 @@ What its settings are tuned on.
 
     python bench/supervisor_dev.py [--policy slip --policy slip-bare] [--suites stress sensors]
                                    [--cases 40] [--list]
+    python bench/supervisor_dev.py --radar [--cases 30]   # the lying radar (below)
+
+``--radar``: the development set's first `--cases` trains of `random`, each with one lying
+ground-speed sensor from 0 s (reading 12 % high, drifting +0.05 and -0.05 m/s per s, dead)
+beside its fault-free twin: per fault and policy the fault-free stops kept, lock-ups, runs to
+the cap, the radar isolated (and when), wrong isolations, the rolling checks.
 """
 
 from __future__ import annotations
@@ -27,13 +33,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--suites", nargs="*", default=["stress", "sensors", "faults"])
     ap.add_argument("--cases", type=int, default=40)
     ap.add_argument("--list", action="store_true", help="print every isolation")
+    ap.add_argument("--radar", action="store_true", help="the lying-radar table instead")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="a supervisor setting for the supervised policies (repeatable)")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
+    if args.radar:
+        radar_table(args.policy or ["slip"], args.cases, args.list, _settings(args.set))
+        print(f"[{time.perf_counter() - t0:.0f} s]", file=sys.stderr)
+        return 0
     cases = development_cases(args.cases, args.suites)
     print("| suite | policy | cases | success | false alarms | wrong isolations | faulty "
           "isolated | fallback | rolling checks |\n|---|---|---|---|---|---|---|---|---|")
     for spec in args.policy or ["slip"]:
-        pol = load_policy(spec)
+        pol = _load(spec, _settings(args.set))
         eps = run_episodes(pol, [Job(c.config, c.seed, c.id, c.env_kwargs) for c in cases],
                            parse_spec(spec).label)
         agg: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
@@ -68,6 +81,75 @@ def main(argv: list[str] | None = None) -> int:
                   f"{a['nf']} | {a['hit']}/{a['nf']} | {a['fb']} | {a['rolls']} |", flush=True)
     print(f"[{time.perf_counter() - t0:.0f} s]", file=sys.stderr)
     return 0
+
+
+#: the lying radars of ``--radar`` (label, the env's sensor fault)
+RADAR_FAULTS = (
+    ("scale 1.12", {"channel": "speed", "kind": "scale", "start_s": 0.0, "factor": 1.12}),
+    ("drift +0.05", {"channel": "speed", "kind": "drift", "start_s": 0.0, "rate": 0.05}),
+    ("drift -0.05", {"channel": "speed", "kind": "drift", "start_s": 0.0, "rate": -0.05}),
+    ("dead", {"channel": "speed", "kind": "dead", "start_s": 0.0}),
+)
+
+
+def _settings(pairs: list[str]) -> dict[str, float]:
+    out = {}
+    for kv in pairs:
+        k, _, v = kv.partition("=")
+        out[k.strip()] = float(v)
+    return out
+
+
+def _load(spec: str, settings: dict[str, float]):
+    """The policy of `spec`, its supervisor (if any) with `settings`."""
+    from agents.loading import load_policy
+    from agents.supervisor import Supervisor, SupervisorCore
+
+    pol = load_policy(spec)
+    if settings and isinstance(pol, Supervisor):
+        pol.core = SupervisorCore(settings)
+    return pol
+
+
+def radar_table(specs: list[str], n: int, show: bool,
+                settings: dict[str, float] | None = None) -> None:
+    from agents.loading import load_policy, parse_spec
+    from train.batched import Job, run_episodes
+    from train.benchmark.cases import development_cases
+
+    trains = development_cases(n, ["random"])
+    print("| fault | policy | fault-free stops | kept | lock-ups | to the cap | radar isolated "
+          "(median s) | wrong isolations | rolling checks |\n|---|---|---|---|---|---|---|---|---|")
+    for spec in specs:
+        pol = _load(spec, settings or {})
+        label = parse_spec(spec).label
+        jobs = [Job(c.config, c.seed, c.id, c.env_kwargs) for c in trains]
+        for name, fault in RADAR_FAULTS:
+            jobs += [Job(c.config, c.seed, f"{c.id}/{name}",
+                         {**c.env_kwargs, "sensor_faults": [fault]}) for c in trains]
+        eps = run_episodes(pol, jobs, label)
+        base = eps[:n]
+        for j, (name, _) in enumerate(RADAR_FAULTS):
+            fe = eps[n * (j + 1):n * (j + 2)]
+            ok0 = [b.success for b in base]
+            kept = sum(f.success for b, f in zip(base, fe) if b.success)
+            locks = sum(f.lock_time_share > 0.0 for f in fe)
+            cap = sum(f.distance_m >= 49.9 for f in fe)
+            t_iso, wrong, rolls = [], 0, 0
+            for c, b, f in zip(trains, base, fe):
+                iso = (f.diagnostics or {}).get("isolated") or {}
+                rolls += int((f.diagnostics or {}).get("rolling_checks", 0))
+                if "speed" in iso:
+                    t_iso.append(iso["speed"]["t_s"])
+                wrong += any(ch != "speed" for ch in iso)
+                if show and ((b.success and not f.success) or any(ch != "speed" for ch in iso)):
+                    print(f"  {c.id} {name}: success {f.success} {f.distance_m:.1f} m (fault-free "
+                          f"{b.distance_m:.1f} m) "
+                          f"lock {f.lock_time_share:.2f} {iso}", file=sys.stderr)
+            med = sorted(t_iso)[len(t_iso) // 2] if t_iso else float("nan")
+            print(f"| {name} | {spec} | {sum(ok0)} | {kept} ({100 * kept / max(sum(ok0), 1):.0f} "
+                  f"%) | {locks} | {cap} | {len(t_iso)}/{n} ({med:.1f}) | {wrong} | {rolls} |",
+                  flush=True)
 
 
 if __name__ == "__main__":
