@@ -263,23 +263,20 @@ def rl_zoo_command(name: str, seed: int, timesteps: int) -> str:
             "--eval-freq -1")
 
 
-def train_run(name: str, seed: int, timesteps: int, out: str | os.PathLike,
-              overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Train recipe `name` with `seed` for `timesteps` env steps into ``out/model.zip``
-    (model, VecNormalize statistics and meta, atomically); returns the meta."""
+def build_model(name: str, seed: int, overrides: Mapping[str, Any] | None = None
+                ) -> tuple[Recipe, Any, Any, Any, list[Any]]:
+    """Recipe `name`'s untrained model on its training env, with the settings' thread counts
+    and `seed`: (the recipe, the model, the VecEnv, its VecNormalize or None, the callbacks
+    for ``learn``)."""
     import numba
     import torch
     from stable_baselines3.common.utils import set_random_seed
-
-    from .provenance import machine
-    from .saving import save_atomic
 
     settings = load_settings()
     recipe = load_recipe(name, overrides)
     torch.set_num_threads(int(settings["torch_threads"]))
     numba.set_num_threads(min(int(settings["numba_threads"]), numba.config.NUMBA_NUM_THREADS))
     set_random_seed(seed)
-    t0 = time.perf_counter()
     venv, norm = make_training_env(recipe, seed)
     kwargs = dict(recipe.kwargs)
     if recipe.noise is not None:
@@ -287,6 +284,18 @@ def train_run(name: str, seed: int, timesteps: int, out: str | os.PathLike,
     callbacks = [cls(**kw) for cls, kw in recipe.callbacks]
     model = algo_class(recipe.algo)(recipe.policy, venv, seed=int(seed), verbose=0,
                                     device="cpu", **kwargs)
+    return recipe, model, venv, norm, callbacks
+
+
+def train_run(name: str, seed: int, timesteps: int, out: str | os.PathLike,
+              overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Train recipe `name` with `seed` for `timesteps` env steps into ``out/model.zip``
+    (model, VecNormalize statistics and meta, atomically); returns the meta."""
+    from .provenance import machine
+    from .saving import save_atomic
+
+    t0 = time.perf_counter()
+    recipe, model, venv, norm, callbacks = build_model(name, seed, overrides)
     try:
         model.learn(total_timesteps=int(timesteps), callback=callbacks or None,
                     progress_bar=False)
