@@ -94,8 +94,9 @@ SETTINGS: dict[str, tuple[float, str, str]] = {
     "accel_m_s2": (0.2, "m/s^2", "an accelerometer this far from the reference deceleration ..."),
     "accel_samples": (5, "1", "... (1 s means) for this many samples is faulty"),
     "torque_nm": (80.0, "N m", "a torque feedback this far ..."),
-    "torque_share": (0.1, "1", "... or this share from the modelled torque ..."),
-    "torque_samples": (2, "1", "... for this many samples is faulty"),
+    "torque_share": (0.1, "1", "... or this share from the modelled torque, in one sample "
+                     "between two that agree, is a spike (its stand-in the model; counted "
+                     "toward intermittent); a lasting mismatch is the actuator monitor's"),
     "floor_share": (0.5, "1", "the safety timer's floor: this share of the fallback torque; "
                     "held below it too long, an axle gets the fallback torque"),
     "timer_s": (2.0, "s", "the longest time an axle's torque may stay below the floor"),
@@ -134,7 +135,7 @@ SETTING_NAMES = tuple(SETTINGS)
 _IX = {name: i for i, name in enumerate(SETTINGS)}  # a setting's slot in a parameter row
 (P_MOVE, P_FREEZE, P_ZERO, P_PARTNER, P_PAIR, P_PAIRSH, P_PAIRN, P_PNOISE, P_ABOVE, P_ABOVESH,
  P_ABOVEN, P_ECHON, P_JUMP, P_JUMPSH, P_JUMPN, P_IDLE, P_IDLEV, P_IDLESL, P_KREF, P_KDOWN,
- P_BIASW, P_GDECAY, P_GLIMIT, P_ACC, P_ACCN, P_TQ, P_TQSH, P_TQN, P_FLOOR, P_TIMER, P_TIMERV,
+ P_BIASW, P_GDECAY, P_GLIMIT, P_ACC, P_ACCN, P_TQ, P_TQSH, P_FLOOR, P_TIMER, P_TIMERV,
  P_CAL, P_RNOISY, P_TSLIDE, P_TSLIDESH, P_CREEPV, P_CREEPA, P_CREEPT, P_CREEPR, P_RTRIG,
  P_RTRIGSH, P_RRELIEF, P_RS, P_RINT, P_RMINV, P_RTOL, P_RTOLSH, P_RBIAS, P_LOWPULL) = (
     _IX[k] for k in (
@@ -142,7 +143,7 @@ _IX = {name: i for i, name in enumerate(SETTINGS)}  # a setting's slot in a para
     "pair_samples", "pair_noise_m_s", "above_m_s", "above_share", "above_samples",
     "echo_samples", "jump_m_s", "jump_share", "jump_samples", "idle_share", "idle_m_s",
     "idle_slip", "reference_gain", "pull_down", "bias_rate", "glitch_decay", "glitch_limit",
-    "accel_m_s2", "accel_samples", "torque_nm", "torque_share", "torque_samples", "floor_share",
+    "accel_m_s2", "accel_samples", "torque_nm", "torque_share", "floor_share",
     "timer_s", "timer_speed_m_s", "calibrate_below_nm", "radar_noisy_m_s",
     "timer_slide_m_s", "timer_slide_share", "creep_speed_m_s", "creep_decel_m_s2", "creep_s",
     "creep_ramp_nm_s", "roll_trigger_m_s", "roll_trigger_share", "roll_relief", "roll_s",
@@ -192,12 +193,8 @@ S_CFLOOR = S_WVAR + 13  # 2: the creep guard's torque floor per axle, N m
                                                                           S_WVAR + 26)
 S_RHO_AX = S_WVAR + 26  # 2: each axle's wheel sums in the calibration
 S_ROLL_BAD = S_WVAR + 28  # rolling checks in a row that found the radar away
-# 2 each: the torque the controller's command alone asked for (before a rolling check's
-# relief), the drive's modelled answer to it and that a step before: a relieved axle's
-# feedback may read anything between the relieved and the unrelieved model
-S_CMDU, S_THATU, S_THATU_PREV = S_WVAR + 29, S_WVAR + 31, S_WVAR + 33
-S_MANYUP = S_WVAR + 35  # samples in a row with three or more wheels above the reference
-NS = S_WVAR + 36
+S_MANYUP = S_WVAR + 29  # samples in a row with three or more wheels above the reference
+NS = S_WVAR + 30
 
 _OBS = {n: i for i, n in enumerate(SENSOR_OBS_NAMES)}
 #: the observation index and scale of each sensor channel
@@ -352,7 +349,8 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
             # the first observation is checked too: at the start no brake acts yet, so the
             # wheels roll at the train's speed; the wheels' median (one bad wheel cannot move
             # it) stands in for a radar that disagrees with it, and for a wheel at rest
-            w_med = _median4(r[0], r[1], r[2], r[3])
+            # (with the radar a fifth vote: one axle's two wheels dead cannot move it either)
+            w_med = np.median(r[:5])
             tol = max(P[P_JUMP], P[P_JUMPSH] * w_med) + 3.0 * P[P_RNOISE]
             s[S_VREF] = r[RADAR]
             if abs(r[RADAR] - w_med) > tol and w_med > P[P_RMIN] + 0.25:
@@ -368,7 +366,6 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
             s[S_WPREV] = 0.25 * (r[0] + r[1] + r[2] + r[3])
             for i in range(2):
                 s[S_THAT + i] = s[S_THAT_PREV + i] = r[TQ + i]
-                s[S_THATU + i] = s[S_THATU_PREV + i] = r[TQ + i]
             for c in range(NSC):
                 s[S_PREV + c] = obs[b, OBS_INDEX[c]]
                 s[S_PREVPHYS + c] = r[c]
@@ -381,8 +378,6 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
         for i in range(2):  # the modelled torque: the drive's answer to the last command
             s[S_THAT_PREV + i] = s[S_THAT + i]
             s[S_THAT + i] = _actuator(s[S_THAT + i], s[S_CMD + i], P)
-            s[S_THATU_PREV + i] = s[S_THATU + i]
-            s[S_THATU + i] = _actuator(s[S_THATU + i], s[S_CMDU + i], P)
         iso = s[S_ISO:S_ISO + NSC]
         reject = np.zeros(NSC, dtype=np.bool_)  # this sample is implausible: its stand-in reads
         for c in range(NSC):
@@ -553,7 +548,9 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
             s[S_IDLE_T] = 0.0
         s[S_WMAX] = w_max
         # the ground speed's calibration on the rolling wheels (their scale onto the radar's)
-        healthy_w = iso[0] + iso[1] + iso[2] + iso[3] == 0.0
+        # (every wheel healthy and all four agreeing: a wheel not yet found dead is no scale)
+        healthy_w = iso[0] + iso[1] + iso[2] + iso[3] == 0.0 and \
+            min(min(r[0], r[1]), min(r[2], r[3])) > 0.8 * max(max(r[0], r[1]), max(r[2], r[3]))
         if radar_ok and healthy_w and s[S_TIME] <= 3.0 and max(r[TQ], r[TQ + 1]) \
                 < P[P_CAL] and iso[TQ] + iso[TQ + 1] == 0.0:
             s[S_RHO_R] += r[RADAR]
@@ -609,7 +606,10 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
         else:
             s[S_ACCN] = 0.0
         # 6. the torque feedback against the drive's model, read with the sensor's latency
-        # (any latency from 0 to the nominal largest: the expected torque is an interval)
+        # (any latency from 0 to the nominal largest: the expected torque is an interval).
+        # A single sample away is a spike (its stand-in the model); a lasting mismatch is
+        # the actuator monitor's to decide against the deceleration, actuator first
+        # (agents.supervision.actuator; SupervisorCore.repair isolates a sensor it finds)
         lam = min(P[P_LAT] / dt, 1.0)
         for i in range(2):
             c = TQ + i
@@ -617,18 +617,12 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
                 continue
             e0 = s[S_THAT + i]
             e1 = (1.0 - lam) * s[S_THAT + i] + lam * s[S_THAT_PREV + i]
-            u0 = s[S_THATU + i]
-            u1 = (1.0 - lam) * s[S_THATU + i] + lam * s[S_THATU_PREV + i]
-            lo_e, hi_e = min(e0, e1, u0, u1), max(e0, e1, u0, u1)
-            expect = min(max(r[c], lo_e), hi_e)
-            if abs(r[c] - expect) > max(P[P_TQ], P[P_TQSH] * expect):
-                s[S_TQN + i] += 1.0
+            expect = min(max(r[c], min(e0, e1)), max(e0, e1))
+            far = abs(r[c] - expect) > max(P[P_TQ], P[P_TQSH] * expect)
+            if far and s[S_TQN + i] == 0.0:
                 reject[c] = True
                 _glitch(s, c, P)
-                if s[S_TQN + i] >= P[P_TQN]:
-                    _isolate(s, c, R_RESIDUAL)
-            else:
-                s[S_TQN + i] = 0.0
+            s[S_TQN + i] = 1.0 if far else 0.0
         # 7. too few healthy channels: the fallback program, for good
         n_iso = 0.0
         for c in range(NSC):
@@ -663,11 +657,15 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
 
 
 @nb.njit(cache=True)
-def guard(act: np.ndarray, PR: np.ndarray, S: np.ndarray) -> None:
+def guard(act: np.ndarray, PR: np.ndarray, S: np.ndarray, FB: np.ndarray, FBMAG: np.ndarray,
+          F: np.ndarray, LOWER: np.ndarray) -> None:
     """Each train's action (in place; layout [torque, magnet] or [torque_1, torque_2,
-    magnet]): the fallback program where it is on, else the fallback torque on an axle held
-    below the safety timer's floor too long. Records the torques commanded for the drive's
-    model."""
+    magnet]): where the fallback mode is on, the fallback's slide-release torque per axle
+    (`FB` (B, 2), N m per wheel) and its magnet (`FBMAG` (B,)); else the controller's, the
+    safety timer's floor on an axle held below it too long and the creep guard, times the
+    actuator monitor's factors (`F` (B, 2)), the magnet lowered where the monitor says so
+    (`LOWER` (B,)), and a rolling check's relief. Records the torques commanded for the
+    drive's model."""
     per_axle = act.shape[1] == 3
     for b in range(act.shape[0]):
         s = S[b]
@@ -678,8 +676,9 @@ def guard(act: np.ndarray, PR: np.ndarray, S: np.ndarray) -> None:
             a = act[b, i if per_axle else 0]
             tq[i] = (min(max(a, -1.0), 1.0) + 1.0) * 0.5 * m
         if s[S_FALLBACK] > 0.0:
-            tq[0] = tq[1] = min(s[S_TFB], m)
-            act[b, act.shape[1] - 1] = 1.0 if s[S_DEVICE] > 0.0 else -1.0
+            tq[0] = min(max(FB[b, 0], 0.0), m)
+            tq[1] = min(max(FB[b, 1], 0.0), m)
+            act[b, act.shape[1] - 1] = 1.0 if FBMAG[b] else -1.0
         else:
             floor = P[P_FLOOR] * s[S_TFB]
             v = s[S_VREF]
@@ -711,10 +710,12 @@ def guard(act: np.ndarray, PR: np.ndarray, S: np.ndarray) -> None:
                         s[S_OVER + i] += dt
                 else:
                     s[S_CFLOOR + i] = 0.0
+            for i in range(2):  # the actuator monitor's response (a lost axle, the magnet)
+                tq[i] = min(max(tq[i] * F[b, i], 0.0), m)
+            if LOWER[b]:
+                act[b, act.shape[1] - 1] = 1.0
         if not per_axle:  # one torque for both axles
             tq[1] = tq[0] = max(tq[0], tq[1])
-        s[S_CMDU] = tq[0]
-        s[S_CMDU + 1] = tq[1]
         ax = int(s[S_ROLL_AX])
         if ax > 0 and s[S_FALLBACK] == 0.0:  # a rolling check relieves this axle (with one
             # torque for both, both axles)
@@ -804,11 +805,20 @@ class SupervisorCore:
 
     ``repair(obs, starts)`` before the controller, ``protect(actions)`` after it; every row
     has the same parameters (the settings, the env's control step and torque range, the
-    sensors' datasheet, :meth:`configure`)."""
+    sensors' datasheet, :meth:`configure`). Beside the checks it runs, on every row every
+    step, the actuator monitor (`agents.supervision.actuator.ActuatorMonitor`: a torque
+    feedback's mismatch is decided by the deceleration, actuator first) and the fallback
+    (`agents.fallback.FallbackCore`, on the repaired observation, tracking the torque
+    applied until the fallback mode starts, then braking)."""
 
     def __init__(self, settings: Mapping[str, float] | None = None) -> None:
+        from .fallback import FallbackCore
+        from .supervision.actuator import ActuatorMonitor
+
         self.settings = check_settings(settings)
         self.S = np.zeros((0, NS))
+        self.monitor = ActuatorMonitor()
+        self.fallback = FallbackCore()
         self.configure(None)
 
     def configure(self, env: Any) -> None:
@@ -830,14 +840,32 @@ class SupervisorCore:
         p[P_RMIN:] = sensor_parameters()
         self.default = p
         self.P = np.tile(p, (self.S.shape[0], 1))
+        from .supervision.actuator import ActuatorMonitor
+
+        self.monitor = ActuatorMonitor(dt=p[P_DT], max_torque_nm=p[P_MAXTQ])
+        self.fallback.configure(p[P_DT], p[P_MAXTQ])
+        self._fresh(self.S.shape[0])
+
+    def _fresh(self, n: int) -> None:
+        """The monitor's and the fallback's rows for `n` trains, and the step's hand-overs."""
+        from .fallback import STATE as FB_STATE
+
+        self.monitor.reset(n)
+        self.fallback.state = np.zeros(n, dtype=FB_STATE)
+        self._fb_cmd = np.zeros((n, 2))
+        self._fb_mag = np.zeros(n, dtype=np.bool_)
+        self._factors = np.ones((n, 2))
+        self._lower = np.zeros(n, dtype=np.bool_)
+        self._magnet = np.zeros(n)  # the share of the magnet commanded down, last step
 
     def ensure(self, n: int) -> bool:
         """Rows for `n` trains: True if they were (re)made (every train then starts afresh,
         with the parameters of :meth:`configure` for all)."""
-        if self.S.shape[0] == n:
+        if self.S.shape[0] == n and self.monitor.S.shape[0] == n:
             return False
         self.S = np.zeros((n, NS))
         self.P = np.tile(self.default, (n, 1))
+        self._fresh(n)
         return True
 
     def _rows(self, n: int, starts: np.ndarray) -> np.ndarray:
@@ -857,29 +885,84 @@ class SupervisorCore:
             self.S[b, S_AHI], self.S[b, S_ALO] = decel_bounds(
                 float(obs[b, I_MASS]) * OBS_SCALE["mass"],
                 float(obs[b, I_SLOPE]) * OBS_SCALE["slope"], device)
+        # the actuator monitor on the raw readings and what was applied in the last step;
+        # a torque feedback it finds faulty (the deceleration followed the command) is
+        # isolated, its stand-in the drive's model
+        commanded = np.column_stack([self.S[:, S_CMD], self.S[:, S_CMD + 1], self._magnet])
+        self._factors, self._lower, _ = self.monitor.update(obs, commanded, starts)
+        bad = self.monitor.torque_sensor_faults()
+        for b, i in zip(*np.nonzero(bad & ~starts[:, None])):
+            c = TQ + i
+            if self.S[b, S_ISO + c] == 0.0:
+                self.S[b, S_ISO + c] = 1.0
+                self.S[b, S_ISOT + c] = float(obs[b, I_TIME]) * 60.0
+                self.S[b, S_WHY + c] = R_RESIDUAL
+        was = self.S[:, S_FALLBACK] > 0.0
         out = np.empty_like(obs)
         check(obs, starts, self.P, self.S, out)
+        # the torque feedback the controller reads: the monitor's view (the model while a
+        # mismatch is undecided or the sensor failed; the feedback once the actuator did)
+        view = self.monitor.controller_view(out)
+        verdict = self.monitor.S["verdict"]
+        for i in range(2):
+            col = OBS_INDEX[TQ + i]
+            keep = (self.S[:, S_ISO + TQ + i] == 0.0) & (
+                (verdict[:, i] != 0) | (self.monitor.applied[:, i] != 1.0))
+            out[keep, col] = view[keep, col]
+        # the fallback on every row: where its mode begins it takes over from the torque
+        # applied (at least its first application), its counts from there
+        fb = self.fallback.state
+        new = np.flatnonzero((self.S[:, S_FALLBACK] > 0.0) & ~was & ~starts)
+        if new.size:
+            start = self.fallback.settings["start_share"] * self.S[new, S_TFB]
+            applied = self.S[new][:, [S_CMD, S_CMD + 1]]
+            fb["cmd"][new] = np.maximum(applied, start[:, None])
+            fb["memory"][new] = fb["cmd"][new]
+            fb["releasing"][new] = 0
+            fb["release_s"][new] = 0.0
+            fb["slides"][new] = 0
+            fb["released_steps"][new] = 0
+        self._fb_cmd, self._fb_mag = self.fallback.act(out, starts)
+        # an axle with neither wheel sensor sees no slide of its own (its stand-ins are the
+        # other axle's): it brakes no harder than the other axle and the constant program
+        for i in range(2):
+            blind = (self.S[:, S_ISO + 2 * i] > 0.0) & (self.S[:, S_ISO + 2 * i + 1] > 0.0)
+            if blind.any():
+                self._fb_cmd[blind, i] = np.minimum(self._fb_cmd[blind, 1 - i],
+                                                    self.S[blind, S_TFB])
         return out
 
     def protect(self, action: np.ndarray) -> np.ndarray:
         """The guarded actions (B, n_act) for the trains of the last :meth:`repair`."""
         act = np.array(action, dtype=np.float64, copy=True).reshape(self.S.shape[0], -1)
-        guard(act, self.P, self.S)
+        guard(act, self.P, self.S, self._fb_cmd, self._fb_mag, self._factors, self._lower)
+        self._magnet = np.where(act[:, -1] > 0.0, 1.0, 0.0)
+        # until its mode begins, the fallback follows the torque applied (no release of its
+        # own is under way): its memory and its next probe start from what the axle got
+        shadow = self.S[:, S_FALLBACK] == 0.0
+        fb = self.fallback.state
+        if fb.shape[0] == shadow.shape[0]:
+            fb["cmd"][shadow] = self.S[shadow][:, [S_CMD, S_CMD + 1]]
+            fb["releasing"][shadow] = 0
+            fb["release_s"][shadow] = 0.0
         return act.astype(np.float32)
 
     def diagnostics(self, row: int = 0) -> dict[str, Any]:
         """What the supervisor found on train `row` this episode: the isolated channels with
         the time (s since the start) and the reason, when the fallback began (None: never) and
-        how long the safety timer held an axle's floor (s)."""
+        how long the safety timer held an axle's floor (s), the rolling checks run, and the
+        actuators the monitor found failing ({target: {"t_s", "kind"}})."""
         if self.S.shape[0] <= row:
-            return {"isolated": {}, "fallback_s": None, "timer_s": 0.0, "rolling_checks": 0}
+            return {"isolated": {}, "fallback_s": None, "timer_s": 0.0, "rolling_checks": 0,
+                    "actuators": {}}
         s = self.S[row]
         iso = {c: {"t_s": float(s[S_ISOT + i]), "reason": REASONS[int(s[S_WHY + i])]}
                for i, c in enumerate(SENSOR_CHANNELS) if s[S_ISO + i] > 0.0}
         return {"isolated": iso,
                 "fallback_s": float(s[S_FALLBACK_T]) if s[S_FALLBACK] > 0.0 else None,
                 "timer_s": float(s[S_OVER] + s[S_OVER + 1]),
-                "rolling_checks": int(s[S_ROLL_N])}
+                "rolling_checks": int(s[S_ROLL_N]),
+                "actuators": self.monitor.diagnostics(row)["actuators"]}
 
 
 class Supervisor:

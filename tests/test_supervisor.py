@@ -91,6 +91,10 @@ def _observations(readings: np.ndarray, t: np.ndarray, mass_t: float = 60.0,
     obs[:, IDX["mass"]] = mass_t / OBS_SCALE["mass"]
     obs[:, IDX["slope"]] = slope / OBS_SCALE["slope"]
     obs[:, IDX["device_available"]] = 1.0
+    # the magnet, commanded down from the start, lowers in 0.8 s (the datasheet's drives)
+    lowering = np.clip(t / 0.8, 0.0, 1.0)
+    obs[:, IDX["magnet_lowering"]] = lowering
+    obs[:, IDX["magnet_on_rail"]] = (lowering >= 1.0).astype(np.float32)
     return obs
 
 
@@ -128,8 +132,17 @@ DETECTED = [(c, k) for c in SENSOR_CHANNELS for k in ("dead", "stuck", "drift", 
 def test_each_fault_kind_is_isolated(channel, kind):
     readings, t = _stream()
     sup, _ = _supervise(_observations(_fail(readings, t, channel, kind), t))
-    iso = sup.diagnostics()["isolated"]
+    d = sup.diagnostics()
+    iso = d["isolated"]
+    if channel.startswith("torque") and channel not in iso:
+        # a torque feedback's mismatch that the deceleration cannot decide is the actuator's
+        # (never masked): its axle's drive is reported, nothing is isolated
+        axle = "axle_" + channel[-1]
+        assert iso == {} and list(d["actuators"]) == [axle], d
+        iso = {channel: d["actuators"][axle]}
     assert list(iso) == [channel], iso
+    if not channel.startswith("torque"):
+        assert d["actuators"] == {}, d
     delay = iso[channel]["t_s"] - 1.0
     assert delay >= 0.0
     if kind in ("dead", "stuck"):
@@ -169,15 +182,26 @@ def test_the_safety_timer_restores_the_fallback_torque():
 
 
 def test_too_few_healthy_channels_start_the_fallback():
+    """Both wheel sensors of an axle dead: the fallback mode starts, and from then on the
+    supervisor brakes with the fallback's slide-release torque (it ran on every step before,
+    following the torque applied), the magnet down; before, the controller's torque."""
     readings, t = _stream()
     r = _fail(_fail(readings, t, "wheel_speed_21", "dead"), t, "wheel_speed_22", "dead")
-    sup, acts = _supervise(_observations(r, t), inner=Constant(0.0))
+    sup = SV.Supervisor(Constant(0.0))
+    acts, fb = [], []
+    for j, o in enumerate(_observations(r, t)):
+        acts.append(sup.predict(o, episode_start=np.array([j == 0]))[0])
+        fb.append(sup.core._fb_cmd[0].copy())
+    acts, fb = np.array(acts), np.array(fb)
     d = sup.diagnostics()
     assert d["fallback_s"] is not None and 1.0 <= d["fallback_s"] <= 1.5
-    after = t > d["fallback_s"] + 1e-9
-    assert (acts[after, :2] + 1.0) * 1000.0 == pytest.approx(fallback_torque(60.0, 20.0, True),
-                                                               rel=1e-5)
+    after = t > d["fallback_s"] - 1e-9
+    torque = (acts[:, :2] + 1.0) * 1000.0
+    np.testing.assert_allclose(torque[after], fb[after], atol=0.1)
+    assert np.all(torque[~after] == 0.0)  # the controller's (below the timer's 2 s)
     assert np.all(acts[after, 2] == 1.0)  # the magnet down
+    # the axle without wheel sensors brakes no harder than the other one
+    assert np.all(torque[after, 1] <= torque[after, 0] + 1e-3)
 
 
 def test_the_fallback_stops_a_worst_case_train_without_lock_up():
