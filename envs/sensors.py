@@ -48,8 +48,10 @@ normal noise) and scale (the reading times k). A fault may act on a group of cha
 (a common cause: :data:`CHANNEL_GROUPS`, or a list of channels); the group's channels share its
 random draws.
 
-Only this module and the compiled post-step (`envs.core`) know the packed layout of the
-settings (`pack_settings`), the per-row sensor state and the faults (`pack_faults`).
+The compiled model keeps each train's settings, state, faults and random deviates as records
+whose fields are named here alone (:data:`SETTINGS_FIELDS`, :data:`STATE_FIELDS`,
+:data:`FAULT_FIELDS`, :data:`DEVIATE_FIELDS`, each field with its unit and meaning); the env
+core holds them as float rows, and :func:`sense` reads them by field.
 Parameters, units, defaults, typical ranges and sources: :data:`SENSOR_PARAMETERS`,
 :data:`FAULT_PARAMETERS`, docs/parameters.md.
 """
@@ -623,66 +625,222 @@ def draw_fault(rng: np.random.Generator, spec: Mapping[str, Any], channels: Sequ
 
 
 # ---------------------------------------------------------------------------
-# the packed arrays the compiled post-step reads
+# the per-train records the compiled post-step reads
 # ---------------------------------------------------------------------------
-# settings row (per train and episode: the episode's draws included)
-(S_SCALE, S_PITCH, S_WINDOW, S_TIMER, S_JITTER, S_WNOISE, S_RGAIN, S_RNOISE, S_RPERIOD,
- S_RPHASE, S_RMIN, S_RDROP, S_ANOISE, S_ABIAS, S_TNOISE, S_LAT, S_ON, S_SLOPE, S_MGAIN) = (
-    0, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21)
-NSET = 22
-# state row: per wheel the last edge (index, time) and the last M/T value, the path and the
-# circumferential speed at the last sample; the radar's last update time, reading and the
-# body speed at the last sample; the last sample's true deceleration and torques; each
-# channel's last reading; the odometer's distance and its last speed
-(T_EDGE, T_ETIME, T_MT, T_PATH, T_WS) = (0, 4, 8, 12, 16)
-T_RTIME, T_RREAD, T_V, T_DECEL = 20, 21, 22, 23
-T_TQ = 24  # 2 values
-T_OUT = 26  # NSC values
-T_ODO = T_OUT + NSC
-T_ODOV = T_ODO + 1
-NSTATE = T_ODOV + 1
-# fault rows (one per faulted channel): channel, kind, start, p1, p2, value at the start
-# (stuck), active (0/1), the fault it belongs to (its random deviates)
-(F_CH, F_KIND, F_START, F_P1, F_P2, F_HELD, F_ON, F_SRC) = range(8)
-FSTRIDE = 8
-#: normal deviates per train and control step: 4 jitter, 4 wheel noise, radar noise and
-#: dropout, accelerometer, 2 torques, then 2 per fault (shared by a group's channels)
-N_RANDOM = 13 + 2 * MAX_FAULTS
+# The layout of the settings, the state, a fault row and the random deviates is named here
+# and nowhere else: each is a record (a structured dtype of float64 fields), and the compiled
+# code reads its fields by name. envs.core keeps them as float64 rows (one block per train,
+# NSET, NSTATE, (MAX_FAULT_ROWS, FSTRIDE) and N_RANDOM wide), and :func:`sense` views each row
+# as its record. Every field is float64 (so a flag, an index or a kind code is a float), the
+# rows being plain float arrays.
+
+
+@dataclass(frozen=True)
+class LayoutField:
+    """One field of a per-train record: its name, shape (() for a number), unit and meaning."""
+
+    name: str
+    shape: tuple[int, ...]
+    unit: str
+    meaning: str
+
+    @property
+    def size(self) -> int:
+        """The float64 slots it takes."""
+        return int(np.prod(self.shape, dtype=np.int64))
+
+
+def _record(fields: Sequence[LayoutField]) -> np.dtype:
+    """The packed structured dtype of `fields`, in order, each float64 (of its shape)."""
+    return np.dtype([(f.name, np.float64, f.shape) for f in fields])
+
+
+#: one train's sensor settings with the episode's draws (written by :func:`pack_settings`)
+SETTINGS_FIELDS: tuple[LayoutField, ...] = (
+    LayoutField("scale", (4,), "1", "each wheel's reading gain: 1 + its axle's diameter error "
+                "(wheel_diameter_error, drawn per episode)"),
+    LayoutField("pitch", (), "m", "the tooth pitch on the tread, 2 pi r / wheel_teeth (0: an "
+                "ideal encoder)"),
+    LayoutField("window", (), "s", "the M/T window (wheel_window_s)"),
+    LayoutField("timer", (), "s", "the time-stamp resolution of a tooth edge (wheel_timer_s)"),
+    LayoutField("jitter", (), "1", "relative std of a wheel-speed reading (wheel_jitter)"),
+    LayoutField("wheel_noise", (), "m/s", "white noise of a wheel-speed reading "
+                "(wheel_noise_m_s)"),
+    LayoutField("radar_gain", (), "1", "the radar's gain: 1 + radar_bias + the episode's "
+                "draw of radar_bias_spread"),
+    LayoutField("radar_noise", (), "m/s", "white noise of the ground-speed reading "
+                "(radar_noise_m_s)"),
+    LayoutField("radar_period", (), "s", "the radar's update period (radar_period_s; 0: the "
+                "instantaneous speed)"),
+    LayoutField("radar_phase", (), "s", "the time of a radar update, in [0, radar_period) "
+                "(drawn per episode)"),
+    LayoutField("radar_min", (), "m/s", "below this speed the radar reads 0 "
+                "(radar_min_speed_m_s)"),
+    LayoutField("radar_dropout", (), "1", "probability that a radar update reads 0 "
+                "(radar_dropout)"),
+    LayoutField("accel_noise", (), "m/s^2", "white noise of the deceleration reading "
+                "(accel_noise_m_s2)"),
+    LayoutField("accel_bias", (), "m/s^2", "the accelerometer's bias (drawn per episode "
+                "within accel_bias_m_s2) less g slope_error / 1000 (the gravity compensation "
+                "with the route map's slope)"),
+    LayoutField("torque_noise", (), "N m", "white noise of the torque feedback "
+                "(torque_noise_nm)"),
+    LayoutField("latency", (), "s", "the delay of every reading (latency_s)"),
+    LayoutField("on", (), "0/1", "1: the sensor model acts; 0: ideal sensors read the truth"),
+    LayoutField("slope_error", (), "per mille", "the route map's slope error (drawn per "
+                "episode within slope_error_permille)"),
+    LayoutField("mass_gain", (), "1", "the consist entry's gain: 1 + the mass error (drawn "
+                "per episode within mass_error)"),
+)
+#: one train's sensor state, carried from one reading to the next (updated by :func:`sense`)
+STATE_FIELDS: tuple[LayoutField, ...] = (
+    LayoutField("edge", (4,), "1", "each wheel's last tooth edge at or before the M/T "
+                "window's end: its index (the path over the pitch, floored)"),
+    LayoutField("edge_time", (4,), "s", "the time stamp of that edge"),
+    LayoutField("mt", (4,), "m/s", "each wheel's last M/T speed"),
+    LayoutField("path", (4,), "m", "each wheel's path r phi at the last sample"),
+    LayoutField("wheel_speed", (4,), "m/s", "each wheel's circumferential speed at the last "
+                "sample"),
+    LayoutField("radar_time", (), "s", "the time of the radar's last update"),
+    LayoutField("radar_read", (), "m/s", "the radar's reading since its last update"),
+    LayoutField("v", (), "m/s", "the body speed at the last sample"),
+    LayoutField("decel", (), "m/s^2", "the true mean deceleration at the last sample"),
+    LayoutField("torque", (2,), "N m", "the true torques on the wheels at the last sample"),
+    LayoutField("out", (NSC,), "channel unit", "each channel's last reading, faults included "
+                "(SENSOR_CHANNELS order)"),
+    LayoutField("odo", (), "m", "the odometer's distance"),
+    LayoutField("odo_speed", (), "m/s", "the speed the odometer integrated last"),
+)
+#: one faulted channel of a train (written by :func:`pack_faults`, MAX_FAULT_ROWS rows per
+#: train); what `level` and `spike` hold for each kind: :data:`FAULT_ROW_PARAMETERS`
+FAULT_FIELDS: tuple[LayoutField, ...] = (
+    LayoutField("channel", (), "index", "the channel (an index of SENSOR_CHANNELS; -1: an "
+                "unused row)"),
+    LayoutField("kind", (), "index", "the fault kind (an index of FAULT_KINDS)"),
+    LayoutField("start", (), "s", "the fault's start time"),
+    LayoutField("level", (), "kind's", "drift: the rate (channel unit per s); intermittent: "
+                "the probability that a sample is hit; noisy: the added noise's std (channel "
+                "unit); scale: the gain; dead, stuck: 0"),
+    LayoutField("spike", (), "channel unit", "intermittent: the spikes' size, -1 for "
+                "dropouts; else 0"),
+    LayoutField("held", (), "channel unit", "the last reading before the start (what a "
+                "stuck channel reads)"),
+    LayoutField("on", (), "0/1", "1: the fault has begun"),
+    LayoutField("source", (), "index", "the fault (an index of the train's fault list) the "
+                "row belongs to: a group's rows share its random deviates"),
+)
+#: the standard normal deviates of one train and control step (drawn by envs.core)
+DEVIATE_FIELDS: tuple[LayoutField, ...] = (
+    LayoutField("jitter", (4,), "1", "each wheel's jitter"),
+    LayoutField("wheel_noise", (4,), "1", "each wheel's white noise"),
+    LayoutField("radar_noise", (), "1", "the radar's white noise"),
+    LayoutField("radar_dropout", (), "1", "the radar's dropout (its normal CDF against "
+                "radar_dropout)"),
+    LayoutField("accel_noise", (), "1", "the accelerometer's white noise"),
+    LayoutField("torque_noise", (2,), "1", "each torque feedback's white noise"),
+    LayoutField("fault", (MAX_FAULTS, 2), "1", "per fault (`source`): its hit draw (the "
+                "normal CDF against an intermittent `level`) and its sign or noise deviate"),
+)
+SETTINGS_DTYPE = _record(SETTINGS_FIELDS)
+STATE_DTYPE = _record(STATE_FIELDS)
+FAULT_DTYPE = _record(FAULT_FIELDS)
+DEVIATES_DTYPE = _record(DEVIATE_FIELDS)
+#: each fault kind's parameters (FAULT_PARAMETERS) and the fault-row field that holds them
+FAULT_ROW_PARAMETERS: dict[str, dict[str, str]] = {
+    "dead": {}, "stuck": {}, "drift": {"rate": "level"},
+    "intermittent": {"rate": "level", "magnitude": "spike", "mode": "spike"},
+    "noisy": {"factor": "level"}, "scale": {"factor": "level"},
+}
+
+#: the float64 slots of a row of each record (the widths of envs.core's arrays)
+NSET = SETTINGS_DTYPE.itemsize // 8
+NSTATE = STATE_DTYPE.itemsize // 8
+FSTRIDE = FAULT_DTYPE.itemsize // 8
+#: normal deviates per train and control step
+N_RANDOM = DEVIATES_DTYPE.itemsize // 8
+
+
+def slot(dtype: np.dtype, name: str) -> int:
+    """The float64 slot where field `name` of a record `dtype` begins in its float row."""
+    if name not in (dtype.names or ()):
+        raise KeyError(f"no field {name!r} in this layout; fields: {list(dtype.names or ())}")
+    return dtype.fields[name][1] // 8
+
+
+# the slots that envs.core reads from the float rows directly
+S_SLOPE, S_MGAIN = slot(SETTINGS_DTYPE, "slope_error"), slot(SETTINGS_DTYPE, "mass_gain")
+T_ODO, T_ODOV = slot(STATE_DTYPE, "odo"), slot(STATE_DTYPE, "odo_speed")
+F_CH, F_ON, F_SRC = (slot(FAULT_DTYPE, "channel"), slot(FAULT_DTYPE, "on"),
+                     slot(FAULT_DTYPE, "source"))
+# the fault kinds' codes (FAULT_KINDS) and the channels the compiled code reads by name
+K_DEAD, K_STUCK, K_DRIFT, K_INTERMITTENT, K_NOISY, K_SCALE = (
+    FK["dead"], FK["stuck"], FK["drift"], FK["intermittent"], FK["noisy"], FK["scale"])
+SC_RADAR, SC_ACCEL, SC_TORQUE = SC["speed"], SC["decel"], SC["torque_1"]
+
+
+def as_records(rows: np.ndarray, dtype: np.dtype, what: str = "rows") -> np.ndarray:
+    """`rows` (float64, C-contiguous, the last axis one record's slots wide) viewed as records
+    of `dtype` (the last axis dropped): writing a field writes `rows`. ValueError naming the
+    width or dtype that does not fit."""
+    width = dtype.itemsize // 8
+    if not isinstance(rows, np.ndarray) or rows.dtype != np.float64:
+        raise ValueError(f"{what} must be a float64 array, got "
+                         f"{getattr(rows, 'dtype', type(rows).__name__)}")
+    if rows.ndim == 0 or rows.shape[-1] != width:
+        raise ValueError(f"{what} must be {width} float64 slots wide (the last axis), got "
+                         f"shape {rows.shape}")
+    if not rows.flags.c_contiguous:
+        raise ValueError(f"{what} must be C-contiguous")
+    return rows.view(dtype)[..., 0]
+
+
+def _fault_rows(out: np.ndarray) -> np.ndarray:
+    if out.ndim != 2 or out.shape[0] != MAX_FAULT_ROWS:
+        raise ValueError(f"a train's sensor fault rows must be ({MAX_FAULT_ROWS}, {FSTRIDE}), "
+                         f"got shape {out.shape}")
+    return as_records(out, FAULT_DTYPE, "a train's sensor fault rows")
 
 
 def pack_settings(settings: Mapping[str, float], rng: np.random.Generator | None,
                   wheel_radius_m: float, out: np.ndarray) -> None:
-    """Write one episode's settings row (NSET) into `out`: the settings and the episode's
-    draws from `rng` (the axles' diameter errors, the radar's bias and update phase, the
-    accelerometer's bias, the route map's slope error, the consist's mass error). `rng`
-    None: no draw (zero errors, phase 0)."""
+    """Write one episode's settings record (SETTINGS_FIELDS) into the float row `out` (NSET):
+    the settings and the episode's draws from `rng` (the axles' diameter errors, the radar's
+    bias and update phase, the accelerometer's bias, the route map's slope error, the
+    consist's mass error). `rng` None: no draw (zero errors, phase 0)."""
+    if out.ndim != 1:
+        raise ValueError(f"a train's sensor settings row must be 1-D ({NSET}), got shape "
+                         f"{out.shape}")
+    rec = as_records(out, SETTINGS_DTYPE, "a train's sensor settings row")
+
     def u(bound: float) -> float:
         return 0.0 if rng is None or bound == 0.0 else float(rng.uniform(-bound, bound))
 
     e1, e2 = u(settings["wheel_diameter_error"]), u(settings["wheel_diameter_error"])
-    out[S_SCALE:S_SCALE + 4] = (1.0 + e1, 1.0 + e1, 1.0 + e2, 1.0 + e2)
+    rec["scale"] = (1.0 + e1, 1.0 + e1, 1.0 + e2, 1.0 + e2)
     teeth = settings["wheel_teeth"]
-    out[S_PITCH] = 2.0 * math.pi * wheel_radius_m / teeth if teeth > 0 else 0.0
-    out[S_WINDOW] = settings["wheel_window_s"]
-    out[S_TIMER] = settings["wheel_timer_s"]
-    out[S_JITTER] = settings["wheel_jitter"]
-    out[S_WNOISE] = settings["wheel_noise_m_s"]
-    out[S_RGAIN] = 1.0 + settings["radar_bias"] + u(settings["radar_bias_spread"])
-    out[S_RNOISE] = settings["radar_noise_m_s"]
-    out[S_RPERIOD] = settings["radar_period_s"]
-    out[S_RPHASE] = 0.0 if rng is None else float(rng.uniform(0.0, settings["radar_period_s"]))
-    out[S_RMIN] = settings["radar_min_speed_m_s"]
-    out[S_RDROP] = settings["radar_dropout"]
-    out[S_ANOISE] = settings["accel_noise_m_s2"]
-    out[S_ABIAS] = u(settings["accel_bias_m_s2"])
-    out[S_TNOISE] = settings["torque_noise_nm"]
-    out[S_LAT] = settings["latency_s"]
-    out[S_ON] = 0.0 if is_ideal(settings) else 1.0
+    rec["pitch"] = 2.0 * math.pi * wheel_radius_m / teeth if teeth > 0 else 0.0
+    rec["window"] = settings["wheel_window_s"]
+    rec["timer"] = settings["wheel_timer_s"]
+    rec["jitter"] = settings["wheel_jitter"]
+    rec["wheel_noise"] = settings["wheel_noise_m_s"]
+    rec["radar_gain"] = 1.0 + settings["radar_bias"] + u(settings["radar_bias_spread"])
+    rec["radar_noise"] = settings["radar_noise_m_s"]
+    rec["radar_period"] = settings["radar_period_s"]
+    rec["radar_phase"] = (0.0 if rng is None
+                          else float(rng.uniform(0.0, settings["radar_period_s"])))
+    rec["radar_min"] = settings["radar_min_speed_m_s"]
+    rec["radar_dropout"] = settings["radar_dropout"]
+    rec["accel_noise"] = settings["accel_noise_m_s2"]
+    accel_bias = u(settings["accel_bias_m_s2"])
+    rec["torque_noise"] = settings["torque_noise_nm"]
+    rec["latency"] = settings["latency_s"]
+    rec["on"] = 0.0 if is_ideal(settings) else 1.0
     # the route map's slope error e (per mille) reads in the slope and, through the gravity
     # compensation, as -g e / 1000 in the deceleration
-    out[S_SLOPE] = u(settings["slope_error_permille"])
-    out[S_ABIAS] -= G0 * out[S_SLOPE] / 1000.0
-    out[S_MGAIN] = 1.0 + u(settings["mass_error"])
+    slope_error = u(settings["slope_error_permille"])
+    rec["slope_error"] = slope_error
+    rec["accel_bias"] = accel_bias - G0 * slope_error / 1000.0
+    rec["mass_gain"] = 1.0 + u(settings["mass_error"])
 
 
 def _of_channel(value: Any, channel: str) -> float:
@@ -692,28 +850,36 @@ def _of_channel(value: Any, channel: str) -> float:
 
 def pack_faults(faults: Sequence[SensorFault], settings: Mapping[str, float],
                 out: np.ndarray) -> None:
-    """Write the faults of one train into its (MAX_FAULT_ROWS, FSTRIDE) rows, one per
-    faulted channel; unused rows get channel -1. The noisy fault's std is its factor times
-    the channel's normal noise (at least the default's)."""
+    """Write the faults of one train into its (MAX_FAULT_ROWS, FSTRIDE) float rows, one
+    fault record (FAULT_FIELDS) per faulted channel; unused rows get channel -1. The noisy
+    fault's std is its factor times the channel's normal noise (at least the default's).
+    ValueError if the rows do not fit them."""
+    rows = _fault_rows(out)
+    need = sum(len(f.channels) for f in faults)
+    if need > MAX_FAULT_ROWS:
+        raise ValueError(f"sensor faults on at most {MAX_FAULT_ROWS} channels in all, got "
+                         f"{need}")
     out[:] = 0.0
-    out[:, F_CH] = -1.0
+    rows["channel"] = -1.0
     r = 0
     for j, f in enumerate(faults):
         p = f.params
         for c in f.channels:
-            row = out[r]
+            row = rows[r]
             r += 1
-            row[F_CH], row[F_KIND], row[F_START], row[F_SRC] = SC[c], FK[f.kind], f.start_s, j
+            row["channel"], row["kind"], row["start"], row["source"] = (
+                SC[c], FK[f.kind], f.start_s, j)
             if f.kind == "drift":
-                row[F_P1] = _of_channel(p["rate"], c)
+                row["level"] = _of_channel(p["rate"], c)
             elif f.kind == "intermittent":
-                row[F_P1] = p["rate"]
-                row[F_P2] = _of_channel(p["magnitude"], c) if p["mode"] == "spikes" else -1.0
+                row["level"] = p["rate"]
+                row["spike"] = (_of_channel(p["magnitude"], c) if p["mode"] == "spikes"
+                                else -1.0)
             elif f.kind == "noisy":
                 key = CHANNEL_NOISE[c]
-                row[F_P1] = p["factor"] * max(settings[key], SENSOR_PARAMETERS[key].default)
+                row["level"] = p["factor"] * max(settings[key], SENSOR_PARAMETERS[key].default)
             elif f.kind == "scale":
-                row[F_P1] = p["factor"]
+                row["level"] = p["factor"]
 
 
 @nb.njit(cache=True, inline="always")
@@ -769,24 +935,24 @@ def _edge_time(target: float, lo: float, hi: float, s0: float, s1: float, w0: fl
 
 
 @nb.njit(cache=True)
-def _mt_speed(k: int, t1: float, h: float, s1: float, w1: float, S: np.ndarray,
-              ST: np.ndarray) -> float:
+def _mt_speed(k: int, t1: float, h: float, s1: float, w1: float, S: Any, ST: Any) -> float:
     """Wheel k's M/T speed, its window ending `latency` before `t1`, from its path `s1` and
-    speed `w1` now and the last sample's (in ST), the control step just taken being `h` s;
-    updates ST's record of the last edge at or before the window's end."""
-    p = S[S_PITCH]
-    s0, w0 = ST[T_PATH + k], ST[T_WS + k]
-    e_b, t_b = ST[T_EDGE + k], ST[T_ETIME + k]
+    speed `w1` now and the last sample's (in the state record ST), the control step just
+    taken being `h` s, the settings record `S`; updates ST's record of the last edge at or
+    before the window's end."""
+    p = S.pitch
+    s0, w0 = ST.path[k], ST.wheel_speed[k]
+    e_b, t_b = ST.edge[k], ST.edge_time[k]
     t0 = t1 - h
-    timer = S[S_TIMER]
-    tau_e = 1.0 - S[S_LAT] / h  # the window's end (>= 0: the latency is at most a step)
-    tau_a = max(tau_e - S[S_WINDOW] / h, -S[S_LAT] / h)  # its start, after the last end
+    timer = S.timer
+    tau_e = 1.0 - S.latency / h  # the window's end (>= 0: the latency is at most a step)
+    tau_a = max(tau_e - S.window / h, -S.latency / h)  # its start, after the last end
     # the last edge at or before the window's start: found now, or the one on record
     s_a = _path_at(tau_a, s0, s1, w0, w1, h)
     e_a, t_a = e_b, t_b
     if math.floor(s_a / p) > e_b:
         e_a = math.floor(s_a / p)
-        t_a = t0 + h * _edge_time(e_a * p, -S[S_LAT] / h, tau_a, s0, s1, w0, w1, h)
+        t_a = t0 + h * _edge_time(e_a * p, -S.latency / h, tau_a, s0, s1, w0, w1, h)
         t_a = math.floor(t_a / timer) * timer
     t_end = t0 + h * tau_e
     e1 = math.floor(_path_at(tau_e, s0, s1, w0, w1, h) / p)
@@ -796,115 +962,134 @@ def _mt_speed(k: int, t1: float, h: float, s1: float, w1: float, S: np.ndarray,
         if t_e <= t_a:
             t_e = t_a + timer
         v = (e1 - e_a) * p / (t_e - t_a)
-        ST[T_EDGE + k], ST[T_ETIME + k] = e1, t_e
+        ST.edge[k], ST.edge_time[k] = e1, t_e
     else:  # no edge since the window's start: at most one pitch over the time since the last
-        v = min(ST[T_MT + k], p / max(t_end - t_a, timer))
-        ST[T_EDGE + k], ST[T_ETIME + k] = e_a, t_a
-    ST[T_MT + k] = v
+        v = min(ST.mt[k], p / max(t_end - t_a, timer))
+        ST.edge[k], ST.edge_time[k] = e_a, t_a
+    ST.mt[k] = v
     return v
 
 
 @nb.njit(cache=True)
 def sense(t1: float, h: float, v: float, decel: float, paths: np.ndarray,
-          wspeeds: np.ndarray, torques: np.ndarray, S: np.ndarray, ST: np.ndarray,
-          F: np.ndarray, z: np.ndarray, reset: bool, out: np.ndarray) -> None:
+          wspeeds: np.ndarray, torques: np.ndarray, settings: np.ndarray, state: np.ndarray,
+          fault_rows: np.ndarray, deviates: np.ndarray, reset: bool, out: np.ndarray) -> None:
     """The sensor readings (NSC, physical units, SENSOR_CHANNELS order) of one train at time
     `t1`, the control step just taken being `h` s: body speed `v`, mean deceleration `decel`,
     the wheels' paths r phi (m) and circumferential speeds (m/s), the torques on the wheels.
-    `S` the settings row, `ST` the sensor state (updated; the odometer's distance in
-    ST[T_ODO]), `F` the faults (their stuck values and activity updated), `z` N_RANDOM
-    standard normal deviates. `reset`: the first reading of an episode (the sensors start
-    settled on the true speeds, the odometer at 0). Every sensor reads what was `latency_s`
-    ago: the wheels' M/T window ends then, the radar's update must be that old, the
-    accelerometer and the torque feedback read the signal then."""
-    on = S[S_ON] > 0.0
-    lam = min(S[S_LAT] / h, 1.0) if (h > 0.0 and not reset) else 0.0
+    The float rows of the train's records: `settings` (NSET, SETTINGS_FIELDS), `state`
+    (NSTATE, STATE_FIELDS: updated, the odometer's distance in `odo`), `fault_rows`
+    (MAX_FAULT_ROWS x FSTRIDE, FAULT_FIELDS: their stuck values and activity updated) and
+    `deviates` (N_RANDOM standard normal deviates, DEVIATE_FIELDS); ValueError if one is not
+    as wide. `reset`: the first reading of an episode (the sensors start settled on the true
+    speeds, the odometer at 0). Every sensor reads what was `latency_s` ago: the wheels' M/T
+    window ends then, the radar's update must be that old, the accelerometer and the torque
+    feedback read the signal then."""
+    if settings.shape[0] != NSET:
+        raise ValueError("sense: the settings row must be NSET float64 slots wide")
+    if state.shape[0] != NSTATE:
+        raise ValueError("sense: the state row must be NSTATE float64 slots wide")
+    if fault_rows.shape[0] != MAX_FAULT_ROWS or fault_rows.shape[1] != FSTRIDE:
+        raise ValueError("sense: the fault rows must be (MAX_FAULT_ROWS, FSTRIDE)")
+    if deviates.shape[0] != N_RANDOM:
+        raise ValueError("sense: the deviates must be N_RANDOM wide")
+    if out.shape[0] != NSC:
+        raise ValueError("sense: the readings must be NSC wide")
+    S = settings.view(SETTINGS_DTYPE)[0]
+    ST = state.view(STATE_DTYPE)[0]
+    F = fault_rows.view(FAULT_DTYPE)
+    z = deviates.view(DEVIATES_DTYPE)[0]
+    on = S.on > 0.0
+    lam = min(S.latency / h, 1.0) if (h > 0.0 and not reset) else 0.0
     if reset:
         for k in range(4):
-            if S[S_PITCH] == 0.0:
+            if S.pitch == 0.0:
                 continue
-            ST[T_EDGE + k] = math.floor(paths[k] / S[S_PITCH])
-            back = (paths[k] - ST[T_EDGE + k] * S[S_PITCH]) / max(wspeeds[k], 1e-6)
-            ST[T_ETIME + k] = t1 - min(back, 10.0)
-            ST[T_MT + k] = wspeeds[k]
-        ST[T_RTIME] = t1
-        ST[T_RREAD] = v * S[S_RGAIN] + S[S_RNOISE] * z[8] if (on and v >= S[S_RMIN]) else v
-        ST[T_DECEL] = decel
-        ST[T_TQ], ST[T_TQ + 1] = torques[0], torques[1]
+            ST.edge[k] = math.floor(paths[k] / S.pitch)
+            back = (paths[k] - ST.edge[k] * S.pitch) / max(wspeeds[k], 1e-6)
+            ST.edge_time[k] = t1 - min(back, 10.0)
+            ST.mt[k] = wspeeds[k]
+        ST.radar_time = t1
+        ST.radar_read = (v * S.radar_gain + S.radar_noise * z.radar_noise
+                         if (on and v >= S.radar_min) else v)
+        ST.decel = decel
+        ST.torque[0], ST.torque[1] = torques[0], torques[1]
     # wheel speeds
     for k in range(4):
         if not on:
             out[k] = wspeeds[k]
             continue
-        if S[S_PITCH] == 0.0:  # an ideal encoder: the speed `latency` ago
-            mt = wspeeds[k] if reset else (1.0 - lam) * wspeeds[k] + lam * ST[T_WS + k]
+        if S.pitch == 0.0:  # an ideal encoder: the speed `latency` ago
+            mt = wspeeds[k] if reset else (1.0 - lam) * wspeeds[k] + lam * ST.wheel_speed[k]
         elif reset:
-            mt = ST[T_MT + k]
+            mt = ST.mt[k]
         else:
             mt = _mt_speed(k, t1, h, paths[k], wspeeds[k], S, ST)
-        out[k] = S[S_SCALE + k] * mt * (1.0 + S[S_JITTER] * z[k]) + S[S_WNOISE] * z[4 + k]
-        ST[T_PATH + k], ST[T_WS + k] = paths[k], wspeeds[k]
+        out[k] = S.scale[k] * mt * (1.0 + S.jitter * z.jitter[k]) + S.wheel_noise * z.wheel_noise[k]
+        ST.path[k], ST.wheel_speed[k] = paths[k], wspeeds[k]
     # the radar: its latest update at least the latency old, if one came since the last sample
     if on and not reset:
-        per, ph = S[S_RPERIOD], S[S_RPHASE]
-        t_l = t1 - S[S_LAT]
+        per, ph = S.radar_period, S.radar_phase
+        t_l = t1 - S.latency
         t_u = ph + math.floor((t_l - ph) / per) * per if per > 0.0 else t_l
-        if t_u > ST[T_RTIME] + 1e-12:
+        if t_u > ST.radar_time + 1e-12:
             share = (t_u - (t1 - h)) / h if h > 0.0 else 1.0
             share = min(max(share, 0.0), 1.0)
-            vu = ST[T_V] + share * (v - ST[T_V])
-            if vu < S[S_RMIN] or _uniform(z[9]) < S[S_RDROP]:
-                ST[T_RREAD] = 0.0
+            vu = ST.v + share * (v - ST.v)
+            if vu < S.radar_min or _uniform(z.radar_dropout) < S.radar_dropout:
+                ST.radar_read = 0.0
             else:
-                ST[T_RREAD] = vu * S[S_RGAIN] + S[S_RNOISE] * z[8]
-            ST[T_RTIME] = t_u
-        out[SC_RADAR] = ST[T_RREAD]
+                ST.radar_read = vu * S.radar_gain + S.radar_noise * z.radar_noise
+            ST.radar_time = t_u
+        out[SC_RADAR] = ST.radar_read
     else:
-        out[SC_RADAR] = ST[T_RREAD] if on else v
-    ST[T_V] = v
+        out[SC_RADAR] = ST.radar_read if on else v
+    ST.v = v
     # the accelerometer and the torque feedback: the signal `latency` ago, plus noise
-    out[SC_ACCEL] = (1.0 - lam) * decel + lam * ST[T_DECEL] + S[S_ABIAS] + S[S_ANOISE] * z[10]
-    ST[T_DECEL] = decel
+    out[SC_ACCEL] = ((1.0 - lam) * decel + lam * ST.decel + S.accel_bias
+                     + S.accel_noise * z.accel_noise)
+    ST.decel = decel
     for i in range(2):
-        out[SC_TORQUE + i] = ((1.0 - lam) * torques[i] + lam * ST[T_TQ + i]
-                              + S[S_TNOISE] * z[11 + i])
-        ST[T_TQ + i] = torques[i]
+        out[SC_TORQUE + i] = ((1.0 - lam) * torques[i] + lam * ST.torque[i]
+                              + S.torque_noise * z.torque_noise[i])
+        ST.torque[i] = torques[i]
     # faults, on the readings
     for j in range(F.shape[0]):
-        c = int(F[j, F_CH])
-        if c < 0 or t1 < F[j, F_START] - 1e-9:
+        f = F[j, 0]
+        c = int(f.channel)
+        if c < 0 or t1 < f.start - 1e-9:
             continue
-        kind = int(F[j, F_KIND])
-        if F[j, F_ON] == 0.0:  # the fault begins: a stuck sensor keeps its last reading
-            F[j, F_HELD] = out[c] if reset else ST[T_OUT + c]
-            F[j, F_ON] = 1.0
-        src = int(F[j, F_SRC])
-        za, zb = z[13 + 2 * src], z[14 + 2 * src]
-        if kind == 0:  # dead
+        kind = int(f.kind)
+        if f.on == 0.0:  # the fault begins: a stuck sensor keeps its last reading
+            f.held = out[c] if reset else ST.out[c]
+            f.on = 1.0
+        src = int(f.source)
+        za, zb = z.fault[src, 0], z.fault[src, 1]
+        if kind == K_DEAD:
             out[c] = 0.0
-        elif kind == 1:  # stuck
-            out[c] = F[j, F_HELD]
-        elif kind == 2:  # drift
-            out[c] += F[j, F_P1] * (t1 - F[j, F_START])
-        elif kind == 3:  # intermittent
-            if _uniform(za) < F[j, F_P1]:
-                if F[j, F_P2] < 0.0:
+        elif kind == K_STUCK:
+            out[c] = f.held
+        elif kind == K_DRIFT:
+            out[c] += f.level * (t1 - f.start)
+        elif kind == K_INTERMITTENT:
+            if _uniform(za) < f.level:
+                if f.spike < 0.0:
                     out[c] = 0.0
                 else:
-                    out[c] += F[j, F_P2] * (1.0 if zb >= 0.0 else -1.0)
-        elif kind == 4:  # noisy
-            out[c] += F[j, F_P1] * zb
+                    out[c] += f.spike * (1.0 if zb >= 0.0 else -1.0)
+        elif kind == K_NOISY:
+            out[c] += f.level * zb
         else:  # scale
-            out[c] *= F[j, F_P1]
+            out[c] *= f.level
     for c in range(NSC):
-        ST[T_OUT + c] = out[c]
+        ST.out[c] = out[c]
     # odometry: the ground-speed reading integrated, the fastest wheel where it reads below
     # the radar's minimum speed
     vs = out[SC_RADAR]
-    if not (vs >= S[S_RMIN] and vs > 0.0):
+    if not (vs >= S.radar_min and vs > 0.0):
         vs = max(max(out[0], out[1]), max(max(out[2], out[3]), 0.0))
     if reset:
-        ST[T_ODO] = 0.0
+        ST.odo = 0.0
     else:
-        ST[T_ODO] += 0.5 * h * (ST[T_ODOV] + vs)
-    ST[T_ODOV] = vs
+        ST.odo += 0.5 * h * (ST.odo_speed + vs)
+    ST.odo_speed = vs
