@@ -349,8 +349,9 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
             # the first observation is checked too: at the start no brake acts yet, so the
             # wheels roll at the train's speed; the wheels' median (one bad wheel cannot move
             # it) stands in for a radar that disagrees with it, and for a wheel at rest
-            # (with the radar a fifth vote: one axle's two wheels dead cannot move it either)
-            w_med = np.median(r[:5])
+            # (with a radar that reads a fifth vote: one axle's two wheels dead cannot move
+            # it either)
+            w_med = np.median(r[:5]) if r[RADAR] > 0.0 else _median4(r[0], r[1], r[2], r[3])
             tol = max(P[P_JUMP], P[P_JUMPSH] * w_med) + 3.0 * P[P_RNOISE]
             s[S_VREF] = r[RADAR]
             if abs(r[RADAR] - w_med) > tol and w_med > P[P_RMIN] + 0.25:
@@ -607,9 +608,11 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
             s[S_ACCN] = 0.0
         # 6. the torque feedback against the drive's model, read with the sensor's latency
         # (any latency from 0 to the nominal largest: the expected torque is an interval).
-        # A single sample away is a spike (its stand-in the model); a lasting mismatch is
-        # the actuator monitor's to decide against the deceleration, actuator first
-        # (agents.supervision.actuator; SupervisorCore.repair isolates a sensor it finds)
+        # A sample away reads the model; a single one between two that agree is a spike
+        # (counted toward intermittent); a lasting mismatch is the actuator monitor's to
+        # decide against the deceleration, actuator first (agents.supervision.actuator;
+        # SupervisorCore.repair isolates a sensor it finds, or hands the controller the
+        # feedback of a failing actuator)
         lam = min(P[P_LAT] / dt, 1.0)
         for i in range(2):
             c = TQ + i
@@ -619,9 +622,10 @@ def check(obs: np.ndarray, starts: np.ndarray, PR: np.ndarray, S: np.ndarray,
             e1 = (1.0 - lam) * s[S_THAT + i] + lam * s[S_THAT_PREV + i]
             expect = min(max(r[c], min(e0, e1)), max(e0, e1))
             far = abs(r[c] - expect) > max(P[P_TQ], P[P_TQSH] * expect)
-            if far and s[S_TQN + i] == 0.0:
+            if far:  # the model stands in (until the monitor finds the actuator failing)
                 reject[c] = True
-                _glitch(s, c, P)
+                if s[S_TQN + i] == 0.0:
+                    _glitch(s, c, P)
             s[S_TQN + i] = 1.0 if far else 0.0
         # 7. too few healthy channels: the fallback program, for good
         n_iso = 0.0

@@ -7,11 +7,18 @@ What its settings are tuned on.
     python bench/supervisor_dev.py [--policy slip --policy slip-bare] [--suites stress sensors]
                                    [--cases 40] [--list]
     python bench/supervisor_dev.py --radar [--cases 30]   # the lying radar (below)
+    python bench/supervisor_dev.py --drift-grid            # the rolling check's reach (below)
 
 ``--radar``: the development set's first `--cases` trains of `random`, each with one lying
 ground-speed sensor from 0 s (reading 12 % high, drifting +0.05 and -0.05 m/s per s, dead)
 beside its fault-free twin: per fault and policy the fault-free stops kept, lock-ups, runs to
 the cap, the radar isolated (and when), wrong isolations, the rolling checks.
+
+``--drift-grid``: hand-made streams (a train braking from 5 m/s at 0.3 m/s^2 for 12 s, wheels
+at 2 % slip, the sensors' nominal noise: radar 0.05 m/s updated every 0.2 s, wheels 0.05 m/s,
+accelerometer 0.02 m/s^2; 5 seeds), the radar drifting from 0 s at each rate against an
+accelerometer reading each bias high: when the radar is isolated (the median of the seeds;
+"-": not within 12 s) and by which check.
 """
 
 from __future__ import annotations
@@ -34,10 +41,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cases", type=int, default=40)
     ap.add_argument("--list", action="store_true", help="print every isolation")
     ap.add_argument("--radar", action="store_true", help="the lying-radar table instead")
+    ap.add_argument("--drift-grid", action="store_true",
+                    help="the rolling check's reach on hand-made streams instead")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="a supervisor setting for the supervised policies (repeatable)")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
+    if args.drift_grid:
+        drift_grid()
+        print(f"[{time.perf_counter() - t0:.0f} s]", file=sys.stderr)
+        return 0
     if args.radar:
         radar_table(args.policy or ["slip"], args.cases, args.list, _settings(args.set))
         print(f"[{time.perf_counter() - t0:.0f} s]", file=sys.stderr)
@@ -90,6 +103,79 @@ RADAR_FAULTS = (
     ("drift -0.05", {"channel": "speed", "kind": "drift", "start_s": 0.0, "rate": -0.05}),
     ("dead", {"channel": "speed", "kind": "dead", "start_s": 0.0}),
 )
+
+
+RATES = (0.01, 0.02, 0.03, 0.05, 0.1)
+BIASES = (-0.05, -0.02, 0.0, 0.02, 0.05)
+
+
+def _drift_stream(rate: float, bias: float, seed: int):
+    """Observations (n, n_obs) of the --drift-grid stream."""
+    import numpy as np
+
+    from agents.supervisor import _actuator, SupervisorCore
+    from envs.observation import OBS_SCALE, SENSOR_OBS_NAMES
+    from envs.sensors import SENSOR_CHANNELS
+
+    rng = np.random.default_rng(seed)
+    n, dt = 120, 0.1
+    t = np.arange(n) * dt
+    v = 5.0 - 0.3 * t
+    r = np.zeros((n, len(SENSOR_CHANNELS)))
+    r[:, :4] = v[:, None] * 0.98 + 0.05 * rng.standard_normal((n, 4))
+    radar = v + rate * t + 0.05 * rng.standard_normal(n)
+    r[:, 4] = radar[(np.arange(n) // 2) * 2]  # held between updates every 0.2 s
+    r[:, 5] = 0.3 + bias + 0.02 * rng.standard_normal(n)
+    P = SupervisorCore().default
+    T = 0.0
+    for j in range(n):
+        if j:
+            T = _actuator(T, 1000.0, P)
+        r[j, 6:] = T + 8.0 * rng.standard_normal(2)
+    idx = {c: i for i, c in enumerate(SENSOR_OBS_NAMES)}
+    obs = np.zeros((n, len(SENSOR_OBS_NAMES)), np.float32)
+    for c, name in enumerate(SENSOR_CHANNELS):
+        obs[:, idx[name]] = r[:, c] / OBS_SCALE[name]
+    obs[:, idx["time"]] = t / OBS_SCALE["time"]
+    obs[:, idx["mass"]] = 60.0 / OBS_SCALE["mass"]
+    obs[:, idx["slope"]] = 20.0 / OBS_SCALE["slope"]
+    obs[:, idx["device_available"]] = 1.0
+    low = np.clip(t / 0.8, 0.0, 1.0)
+    obs[:, idx["magnet_lowering"]] = low
+    obs[:, idx["magnet_on_rail"]] = (low >= 1.0)
+    return obs
+
+
+def drift_grid() -> None:
+    import numpy as np
+
+    from agents.supervisor import Supervisor
+
+    class Constant:
+        env_kwargs = {"observation": "sensors", "per_axle": True}
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.array([0.0, 0.0, 1.0], np.float32), state
+
+    print("| radar drift, m/s per s | " + " | ".join(f"bias {b:+.2f} m/s^2" for b in BIASES)
+          + " |\n|---|" + "---|" * len(BIASES))
+    for rate in RATES:
+        for sign in (1.0, -1.0):
+            cells = []
+            for bias in BIASES:
+                times, why = [], set()
+                for seed in range(5):
+                    sup = Supervisor(Constant())
+                    for j, o in enumerate(_drift_stream(sign * rate, bias, seed)):
+                        sup.predict(o, episode_start=np.array([j == 0]))
+                    iso = sup.diagnostics()["isolated"].get("speed")
+                    times.append(iso["t_s"] if iso else np.inf)
+                    if iso:
+                        why.add(iso["reason"])
+                med = float(np.median(times))
+                cells.append("-" if not np.isfinite(med) else
+                             f"{med:.1f} s ({', '.join(sorted(why))})")
+            print(f"| {sign * rate:+.2f} | " + " | ".join(cells) + " |", flush=True)
 
 
 def _settings(pairs: list[str]) -> dict[str, float]:
