@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import inspect
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -99,6 +100,32 @@ def test_the_recipes_header_command_is_the_one_minebrake_records():
                         for line in text.splitlines()[:8] if line.startswith("#"))
         assert cmd in head, name
         assert "--eval-freq -1" in head and "--eval-freq -1" in Z.rl_zoo_command(name, 0, 1)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", RECIPES)
+def test_rl_zoo_trains_the_shipped_recipe_unmodified(name, tmp_path):
+    """The recorded RL Zoo command trains the recipe file as it is (a short budget: one
+    PPO rollout, or past SAC's and TD3's random steps into their gradient steps) and saves
+    the model; the Lagrangian PPO logs its multiplier."""
+    import shlex
+    import subprocess
+    import sys
+
+    algo = Z.load_settings()["recipes"][name]["algo"]
+    n = 4096 if algo.startswith("ppo") else 5400
+    cmd = shlex.split(Z.rl_zoo_command(name, 0, n))
+    assert cmd[:3] == ["python", "-m", "rl_zoo3.train"]
+    threads = str(Z.load_settings()["torch_threads"])  # the settings' one thread, as minebrake
+    env = {**os.environ, "OMP_NUM_THREADS": threads, "NUMBA_NUM_THREADS": threads}
+    proc = subprocess.run([sys.executable, *cmd[1:], "-f", str(tmp_path)], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    saved = tmp_path / algo / f"{ENV_ID}_1" / f"{ENV_ID}.zip"
+    model = Z.algo_class(algo).load(saved, device="cpu")
+    assert model.num_timesteps >= n and model._n_updates > 0  # it trained (past learning_starts)
+    if Z.load_recipe(name).needs_cost:
+        assert "lagrangian/" in proc.stdout and "multiplier" in proc.stdout
 
 
 def test_settings_refuse_a_recipe_with_other_keys(tmp_path):
