@@ -128,6 +128,35 @@ def test_rl_zoo_trains_the_shipped_recipe_unmodified(name, tmp_path):
         assert "lagrangian/" in proc.stdout and "multiplier" in proc.stdout
 
 
+@pytest.mark.parametrize("name", RECIPES)
+def test_a_tuning_trial_builds_the_recipe_with_rl_zoos_sampled_values(name):
+    """RL Zoo's sampler of each algorithm (as its optimiser calls it) gives values the recipe
+    takes: the model is built with them, the recipe's policy kwargs kept under the sampled;
+    TD3's sampled action noise replaces the recipe's."""
+    import optuna
+
+    recipe = Z.load_recipe(name)
+    trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1)).ask()
+    if recipe.algo == "td3":
+        trial = optuna.trial.FixedTrial({
+            "one_minus_gamma": 0.01, "batch_size_pow": 7, "learning_rate": 1e-4,
+            "train_freq": 3, "tau": 0.01, "noise_type": "ornstein-uhlenbeck", "noise_std": 0.3,
+            "net_arch": "small"})
+    sampled = Z.sample_overrides(recipe, trial)
+    _, model, venv, _, _ = Z.build_model(name, 0, overrides=sampled)
+    venv.close()
+    assert model.gamma == pytest.approx(sampled["gamma"])
+    assert model.batch_size == sampled["batch_size"]
+    for key, value in recipe.kwargs.get("policy_kwargs", {}).items():
+        if key not in ("net_arch", "activation_fn"):
+            assert model.policy_kwargs[key] == value, key  # e.g. the recipe's log_std_init
+    if recipe.algo == "td3":
+        from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
+
+        assert isinstance(model.action_noise, OrnsteinUhlenbeckActionNoise)
+        np.testing.assert_allclose(model.action_noise._sigma, [0.3, 0.3])
+
+
 def test_settings_refuse_a_recipe_with_other_keys(tmp_path):
     data = yaml.safe_load(Z.SETTINGS_PATH.read_text())
     data["recipes"]["ppo"]["n_envs"] = 4

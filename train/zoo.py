@@ -279,7 +279,7 @@ def build_model(name: str, seed: int, overrides: Mapping[str, Any] | None = None
     set_random_seed(seed)
     venv, norm = make_training_env(recipe, seed)
     kwargs = dict(recipe.kwargs)
-    if recipe.noise is not None:
+    if recipe.noise is not None and "action_noise" not in kwargs:  # a tuner's sampled noise wins
         kwargs["action_noise"] = _action_noise(recipe.noise, venv.action_space.shape[0])
     callbacks = [cls(**kw) for cls, kw in recipe.callbacks]
     model = algo_class(recipe.algo)(recipe.policy, venv, seed=int(seed), verbose=0,
@@ -789,6 +789,21 @@ def dev_score(model: Path, cases: int) -> float:
     return float(rate or 0.0)
 
 
+def sample_overrides(recipe: Recipe, trial: Any, n_actions: int = 2) -> dict[str, Any]:
+    """One trial's values of RL Zoo's sampler for the recipe's algorithm
+    (`rl_zoo3.hyperparams_opt`, with the arguments RL Zoo's ExperimentManager.objective
+    hands it, no HER), as overrides of the recipe: its own policy kwargs with the sampled on
+    top; a sampled action noise replaces the recipe's."""
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
+
+    sampled = HYPERPARAMS_SAMPLER[recipe.algo](
+        trial, n_actions, recipe.n_envs, {"using_her_replay_buffer": False, "her_kwargs": {}})
+    if "policy_kwargs" in sampled:
+        sampled["policy_kwargs"] = {**recipe.kwargs.get("policy_kwargs", {}),
+                                    **sampled["policy_kwargs"]}
+    return sampled
+
+
 def tune(name: str, trials: int, timesteps: int, dev_cases: int, out: str | os.PathLike,
          seed: int = 0) -> dict[str, Any]:
     """An optuna study (TPE, resumable: its journal ``out/tune-<name>.log``) over RL Zoo's
@@ -796,7 +811,6 @@ def tune(name: str, trials: int, timesteps: int, dev_cases: int, out: str | os.P
     over its own for `timesteps` steps and scores success on the feasible cases of the
     development set (`dev_cases` per suite). Writes ``out/tune-<name>.json``."""
     import optuna
-    from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
 
     recipe = load_recipe(name)
     out = Path(out)
@@ -806,13 +820,9 @@ def tune(name: str, trials: int, timesteps: int, dev_cases: int, out: str | os.P
     study = optuna.create_study(study_name=f"zoo-{name}", storage=storage, direction="maximize",
                                 sampler=optuna.samplers.TPESampler(seed=seed),
                                 load_if_exists=True)
-    n_act = 2
 
     def objective(trial: optuna.Trial) -> float:
-        sampled = HYPERPARAMS_SAMPLER[recipe.algo](trial, n_act, recipe.n_envs, {})
-        if "policy_kwargs" in sampled:  # the recipe's own policy kwargs, the sampled on top
-            sampled["policy_kwargs"] = {**recipe.kwargs.get("policy_kwargs", {}),
-                                        **sampled["policy_kwargs"]}
+        sampled = sample_overrides(recipe, trial)
         folder = out / f"tune-{name}" / f"trial{trial.number}"
         train_run(name, seed, timesteps, folder, overrides=sampled)
         return dev_score(folder / "model.zip", dev_cases)
