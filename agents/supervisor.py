@@ -802,6 +802,13 @@ def decel_bounds(mass_t: float, slope_permille: float, device: bool) -> tuple[fl
     return hi + 0.2, lo - 0.2  # the accelerometer's bias and noise on top
 
 
+#: the actuator monitor's settings under the supervisor: its defaults, but no raise of the
+#: healthy axle's command on the other's torque loss (the controller under the supervisor
+#: already brakes each axle to its own slip limit; on the fault-sweep's lost-axle cases the
+#: raise shortened the runs by 1-2 m and locked the healthy axle in 1-4 % of the steps)
+MONITOR_SETTINGS: dict[str, float] = {"raise_share": 0.0}
+
+
 class SupervisorCore:
     """The checks, stand-ins, timer and fallback for N trains, without a controller: the
     training loop of the learned controller runs it between the env and the policy
@@ -821,7 +828,7 @@ class SupervisorCore:
 
         self.settings = check_settings(settings)
         self.S = np.zeros((0, NS))
-        self.monitor = ActuatorMonitor()
+        self.monitor = ActuatorMonitor(MONITOR_SETTINGS)
         self.fallback = FallbackCore()
         self.configure(None)
 
@@ -846,7 +853,7 @@ class SupervisorCore:
         self.P = np.tile(p, (self.S.shape[0], 1))
         from .supervision.actuator import ActuatorMonitor
 
-        self.monitor = ActuatorMonitor(dt=p[P_DT], max_torque_nm=p[P_MAXTQ])
+        self.monitor = ActuatorMonitor(MONITOR_SETTINGS, dt=p[P_DT], max_torque_nm=p[P_MAXTQ])
         self.fallback.configure(p[P_DT], p[P_MAXTQ])
         self._fresh(self.S.shape[0])
 
