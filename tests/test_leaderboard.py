@@ -304,3 +304,19 @@ def test_the_committed_leaderboard_is_what_the_command_writes():
     finally:
         os.chdir(old)
     assert page == (REPO / "docs" / "leaderboard.md").read_text()
+
+
+def test_a_page_that_holds_the_standard_algorithms_table_keeps_it_when_rewritten(tmp_path,
+                                                                                  shipped):
+    from train.cli import main
+    from train.zoo import BEGIN, END
+
+    f = results_file(tmp_path / "r.json", {"slip": metrics(0.98, 0.02)})
+    out = tmp_path / "leaderboard.md"
+    assert main(["leaderboard", "--results", str(f), "--out", str(out)]) == 0
+    assert BEGIN not in out.read_text()  # a page without the table does not gain one
+    out.write_text(out.read_text() + f"\n{BEGIN}\n(the table)\n{END}\n")
+    assert main(["leaderboard", "--results", str(f), "--out", str(out)]) == 0
+    text = out.read_text()
+    assert text.count(BEGIN) == 1 and f"{BEGIN}\n(the table)\n{END}\n" in text
+    assert "## The standard algorithms" in text and [r[1] for r in table(text)] == ["slip"]

@@ -318,8 +318,49 @@ def to_markdown(board: Leaderboard, command: str | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: the section of a page that holds the standard algorithms' reference table (`train.zoo`
+#: renders the table between its markers; a rewritten page keeps the table it had)
+ZOO_SECTION = """
+## The standard algorithms
+
+Plain PPO, SAC, TD3, RecurrentPPO and a Lagrangian PPO on the env's cost signal learning the
+torque and the magnet end to end from `sensors`, trained bare (3 seeds each, the same step
+budget for every algorithm; the recipes are RL Zoo files in `train/zoo/hyperparams`) and run on
+the held-out benchmark bare and under the safety supervisor, beside the structured learned
+controller and the baselines on the same cases. `minebrake zoo` recreates the table (about
+2.5 hours on 2 cores); `minebrake zoo --render train/zoo/results.json --page
+docs/leaderboard.md` puts the stored one here.
+
+"""
+
+
+def kept_zoo_table(out: str | os.PathLike) -> str | None:
+    """The standard algorithms' table of the page at `out` (what lies between the zoo
+    markers), None where the page or its markers do not exist."""
+    from .zoo import BEGIN, END, between_markers
+
+    path = Path(out)
+    if not path.is_file():
+        return None
+    old = path.read_text(encoding="utf-8")
+    return between_markers(old) if BEGIN in old and END in old else None
+
+
 def write(paths: Sequence[str | os.PathLike], out: str | os.PathLike,
           command: str | None = None, with_references: bool = True) -> tuple[Leaderboard, Path]:
-    """Build the leaderboard of `paths` and write its page to `out` (atomic)."""
+    """Build the leaderboard of `paths` and write its page to `out` (atomic); a page that
+    held the standard algorithms' table (:data:`ZOO_SECTION`) keeps it."""
     board = build(paths, with_references)
-    return board, atomic_write(out, to_markdown(board, command))
+    return board, atomic_write(out, page_for(board, out, command))
+
+
+def page_for(board: Leaderboard, out: str | os.PathLike, command: str | None = None) -> str:
+    """The page of `board` to write to `out`: :func:`to_markdown`, and the standard
+    algorithms' table (:data:`ZOO_SECTION`) where the page at `out` holds one."""
+    from .zoo import BEGIN, END
+
+    page = to_markdown(board, command)
+    table = kept_zoo_table(out)
+    if table is not None:
+        page += ZOO_SECTION + f"{BEGIN}\n{table}{END}\n"
+    return page

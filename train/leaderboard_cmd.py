@@ -33,15 +33,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from .cli import command_line
     from .files import atomic_write, check_out_file
-    from .leaderboard import build, to_markdown
+    from .leaderboard import build, page_for, to_markdown
 
     out = check_out_file(args.out) if args.out is not None else None
     board = build(args.results, with_references=not args.no_references)
-    page = to_markdown(board, command_line(args))
     if out is None:
-        sys.stdout.write(page)
+        sys.stdout.write(to_markdown(board, command_line(args)))
         return 0
-    path = atomic_write(out, page)
+    path = atomic_write(out, page_for(board, out, command_line(args)))
     for r, e in board.ranked:
         print(f"{r:3d}  {e.controller}")
     for e in board.bounds:
