@@ -344,6 +344,12 @@ def test_a_run_is_written_atomically_and_a_resume_skips_what_is_done(tmp_path, m
     assert again["rows"] == results["rows"] and again["references"] == results["references"]
     with pytest.raises(ValueError, match="trained for 512 steps, the table asks for 1024"):
         Z.run_zoo(**{**args, "timesteps": 1024}, resume=True)
+    with pytest.raises(ValueError, match=r"holds the references \[\], the table asks for"):
+        Z.run_zoo(**{**args, "references": ["slip"]}, resume=True)
+    changed = {**Z.read_recipe("ppo"), "gamma": 0.9}  # the recipe edited since the run
+    monkeypatch.setattr(Z, "read_recipe", lambda name: changed)
+    with pytest.raises(ValueError, match="another version of ppo.yml"):
+        Z.run_zoo(**args, resume=True)
 
 
 # ---------------------------------------------------------------------------

@@ -305,6 +305,7 @@ def train_run(name: str, seed: int, timesteps: int, out: str | os.PathLike,
     meta: dict[str, Any] = {
         "name": model_label(name, seed), "algo": recipe.algo, "recipe": name,
         "recipe_file": f"train/zoo/hyperparams/{recipe_path(name).name}",
+        "hyperparams": read_recipe(name),
         "overrides": {k: repr(v) for k, v in (overrides or {}).items()},
         "env_id": ENV_ID, "env_kwargs": recipe.env_kwargs,
         "observation": recipe.env_kwargs.get("observation", "full"), "controller": "direct",
@@ -438,18 +439,32 @@ def task_done(task: Task) -> bool:
 
 
 def _check_resumable(out: Path, tasks: Sequence[Task]) -> None:
-    """A run on disk must have the budget asked for (its meta), else a ValueError."""
+    """What is on disk must be what the table asks for, else a ValueError: a run's budget
+    and recipe (its meta), the references' controllers."""
     from agents.loading import read_meta
 
     for t in tasks:
         if t.name is None:
+            path = references_path(out, t.cases[0])
+            if path.is_file():
+                specs = json.loads(path.read_text()).get("specs")
+                if specs != list(t.references):
+                    raise ValueError(f"{path}: holds the references {specs}, the table asks for "
+                                     f"{list(t.references)}: use another --out or the same "
+                                     "--references")
             continue
         model = run_folder(out, t.name, t.seed) / "model.zip"
         if model.is_file():
-            steps = read_meta(model).get("timesteps")
+            meta = read_meta(model)
+            steps = meta.get("timesteps")
             if steps != t.timesteps:
                 raise ValueError(f"{model}: trained for {steps} steps, the table asks for "
                                  f"{t.timesteps}: use another --out or the same --timesteps")
+            if "hyperparams" in meta and meta["hyperparams"] != read_recipe(t.name):
+                raise ValueError(f"{model}: trained on another version of "
+                                 f"{recipe_path(t.name).name} than the one in train/zoo/"
+                                 "hyperparams now: use another --out, or delete the run to "
+                                 "retrain it")
 
 
 def map_tasks(tasks: Sequence[Task], workers: int, backend: str,
