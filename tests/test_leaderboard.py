@@ -294,13 +294,14 @@ def test_results_are_required(capsys):
 
 
 def test_the_committed_leaderboard_is_what_the_command_writes():
-    """docs/leaderboard.md is generated from the shipped default benchmark's reference."""
+    """docs/leaderboard.md is generated from the shipped default benchmark's reference (and
+    keeps the standard algorithms' table it holds)."""
     results = "train/references/benchmark-100.json"
     command = f"minebrake leaderboard --results {results} --out docs/leaderboard.md"
     old = os.getcwd()
     try:
         os.chdir(REPO)  # the page names the results file as the command was given it
-        page = L.to_markdown(L.build([results]), command)
+        page = L.page_for(L.build([results]), "docs/leaderboard.md", command)
     finally:
         os.chdir(old)
     assert page == (REPO / "docs" / "leaderboard.md").read_text()
