@@ -19,7 +19,13 @@ from train.benchmark.running import run_cases
 HAND_PATCH = {"mass_t": 40.0, "slope_permille": 10.0, "rail": "dry",
               "rail_sections": [{"start_m": 3.0, "end_m": 23.0, "rail": {"mu0": 0.06}}]}
 #: the benchmark cases where that law locked while another controller stopped cleanly
-FORMER_FAILURES = (("adhesion", 62), ("patch", 57), ("patch", 63), ("patch", 71), ("patch", 72))
+FORMER_FAILURES = (("adhesion", 62), ("patch", 57), ("patch", 63), ("patch", 71), ("patch", 72),
+                   ("patch", 10))
+#: 168 t on 25.8 per mille, 1.65 m/s, dry with a wet patch from 21.6 m (the benchmark's
+#: patch-010): holding each axle at its creep peak to the end balanced the slope's pull at
+#: 0.021 m/s, just above the 0.02 m/s of a stop, and crept to the time limit
+STEEP_SLOW = {"mass_t": 168.08, "slope_permille": 25.81, "rail": "dry", "speed_m_s": 1.65,
+              "rail_sections": [{"start_m": 21.61, "end_m": 37.46, "rail": "wet"}]}
 #: the shipped controllers (`minebrake benchmark`'s defaults and the learned seeds)
 SHIPPED = ("slip", "slip-bare", "default", "default-bare", "best-fixed+magnet",
            "train/models/learned_seed1.zip", "train/models/learned_seed2.zip")
@@ -38,6 +44,17 @@ def test_oracle_passes_a_sudden_fall_of_adhesion_without_locking():
     rows = run_cases((["oracle"], [Case("hand", 0, sc.config(), {}, 0)]))
     assert rows[0]["success"] and rows[0]["lock_time_share"] == 0.0
     assert rows[0]["stop_distance_m"] == pytest.approx(run.distance_m, abs=0.02)
+
+
+def test_oracle_finishes_the_stop_where_the_creep_peak_balances_the_slope():
+    from envs.physics import oracle as O
+
+    run = run_oracle_kernel(make_scenario(STEEP_SLOW))
+    assert run.success and not run.locked and run.time_s < 40.0
+    # the hold starts below the speed at which a stopped wheel's slip is still no lock-up
+    v_eps = make_scenario(STEEP_SLOW).params().numerics.v_eps_m_s
+    v_hold = O.STOP_HOLD_SHARE * v_eps * LOCK_SLIP / np.sqrt(1 - LOCK_SLIP ** 2)
+    assert v_hold / np.hypot(v_hold, v_eps) < LOCK_SLIP
 
 
 def test_oracle_reads_the_rail_ahead():

@@ -16,7 +16,7 @@ from typing import Any, Sequence
 import numba as nb
 import numpy as np
 
-from ..rules import is_locked
+from ..rules import LOCK_SLIP, is_locked
 from . import actuators as AC
 from . import model as M
 from .integrators import advance
@@ -51,6 +51,12 @@ RELEASE_TAIL_S = 0.15
 #: adds on the rail before it stays within this share of the room to `slip_cap`: the slower
 #: turning wheels then take the better rail's creep force at once, not at the drive's rate
 RAISE_SHARE = 0.7
+#: the hold that finishes the stop: below this share of the speed at which a stopped wheel's
+#: relative slip v / sqrt(v^2 + v_eps^2) reaches the lock-up rule's LOCK_SLIP (0.029 m/s at
+#: the default v_eps 0.05 m/s) every axle gets the full torque. No wheel can lock there, and
+#: holding the creep peak instead can balance a steep slope's pull just above the 0.02 m/s
+#: at which the train counts as stopped, and creep for a minute
+STOP_HOLD_SHARE = 0.8
 #: golden-section steps of the axle's peak search (0.618^40 of the bracket: ~1e-8)
 PEAK_ITERS = 40
 
@@ -170,6 +176,7 @@ def oracle_torque_drives(s: np.ndarray, p: np.ndarray, slip_cap: float, margin: 
     gain = I_axle / (2.0 * r * CLOSE_S)
     top = min(p[P_M_max], max_torque_nm)
     v = s[M.NQ + M.IX]
+    stop_hold = STOP_HOLD_SHARE * p[P_v_eps] * LOCK_SLIP / np.sqrt(1.0 - LOCK_SLIP * LOCK_SLIP)
     N = np.empty(4)
     vw = np.empty(4)
     for k in range(4):
@@ -230,6 +237,8 @@ def oracle_torque_drives(s: np.ndarray, p: np.ndarray, slip_cap: float, margin: 
                     raise_to = max(raise_to, T_a)
         if not lowered and raise_to > cmd:
             cmd = raise_to
+        if v < stop_hold:  # the last centimetres: a stopping wheel is no lock-up here
+            cmd = top
         cmd = min(max(cmd, 0.0), top)
         out[i] = min(cmd / share[i], top) if share[i] > 0.0 else cmd
 

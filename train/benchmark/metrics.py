@@ -95,6 +95,8 @@ def suite_metrics(rows: Sequence[Mapping[str, Any]], ref: Mapping[str, Mapping[s
         "cases": len(rows), "feasible_cases": len(feas),
         "feasible_success_rate": _mean(success), "feasible_success_ci": bootstrap_ci(success),
         "feasible_lockups": sum(r["lock_time_share"] > 0 for r in feas),
+        # successes where the oracle (the bound) fails: 0 while the oracle is a true bound
+        "infeasible_successes": sum(bool(r["success"]) and not r["feasible"] for r in rows),
         "paired_cases": len(pairs), "paired_stop_ratio": _mean(ratio),
         "paired_stop_ratio_ci": bootstrap_ci(ratio),
         "paired_mean_stop_m": _mean([d for d, _ in pairs]),
