@@ -192,24 +192,34 @@ def test_the_oracle_pairs_more_cases_where_the_benchmark_page_says():
 
 def test_the_readme_fault_figures_are_the_committed_results():
     """README: on `faults` the supervised controllers stop LO-HI % of the feasible cases, the
-    bare ones LO-HI %; the supervisor isolates N of N dead or stuck sensors within 0.5 s, with
-    no false alarm on M fault-free cases."""
+    bare ones LO-HI %, keeping LO-HI % of their fault-free twins' stops; the supervisor
+    isolates N of N dead or stuck sensors within 0.5 s, with false alarms on LO-HI of M
+    fault-free cases; the patch suite's lock-ups supervised and bare."""
     res = _results()
     faults = res["faults"]
     supervised = [p for p in ("slip", "learned-seed0", "learned-seed1", "learned-seed2")]
     bare = ["slip-bare", "learned-seed0-bare"]
     sup = [100 * faults[p]["feasible_success_rate"] for p in supervised]
     bar = [100 * faults[p]["feasible_success_rate"] for p in bare]
+    kept = [100 * faults[p]["stops_kept_rate"] for p in supervised]
     text = _flat(_text("README.md"))
     assert (f"the supervised ones stop {min(sup):.1f}-{max(sup):.1f} % of the feasible cases, "
-            f"{min(bar):.0f}-{max(bar):.0f} % bare") in text
+            f"{min(bar):.0f}-{max(bar):.0f} % bare, and keep {min(kept):.0f}-{max(kept):.0f} % "
+            "of the stops the same trains make without the fault") in text
     alls = res["all"]
     for p in supervised:
         assert alls[p]["critical_detected"] == alls[p]["critical_faults"]
-        assert alls[p]["false_alarm_cases"] == 0
+    alarms = [alls[p]["false_alarm_cases"] for p in supervised]
     n = alls["slip"]["critical_faults"]
     free = alls["slip"]["fault_free_cases"]
-    assert f"within 0.5 s ({n} of {n}), with no false alarm on {free} fault-free cases" in text
+    assert (f"within 0.5 s ({n} of {n}), with false alarms on {min(alarms)}-{max(alarms)} of "
+            f"{free} fault-free cases") in text
+    locks = [res["patch"][p]["feasible_lockups"] for p in supervised]
+    locks_bare = sorted({res["patch"][p]["feasible_lockups"] for p in bare})
+    bare_text = "-".join(map(str, (locks_bare[0], locks_bare[-1]) if len(locks_bare) > 1
+                             else locks_bare))
+    assert (f"(`patch`: {min(locks)}-{max(locks)} of its {res['patch']['oracle']['feasible_cases']}"
+            f" feasible cases supervised, {bare_text} bare)") in text
 
 
 # ---- the env's version history against the CHANGELOG ---------------------------------------

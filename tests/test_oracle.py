@@ -118,3 +118,18 @@ def test_fault_aware_oracle_knows_a_reduced_drive_and_runs_as_the_env():
     assert rows[0]["stop_distance_m"] == pytest.approx(r_lost.distance_m, abs=0.02)
     with pytest.raises(ValueError, match="share"):
         run_oracle_kernel(sc, actuator_faults=[{**reduced[0], "share": 1.5}])
+
+
+@pytest.mark.parametrize("cases", (100, 20))
+def test_no_shipped_controller_succeeds_where_the_oracle_fails(cases):
+    """The shipped reference results (every shipped controller on the default and the quick
+    benchmark): no success on a case the oracle does not stop, in any suite."""
+    import json
+
+    from train import references
+
+    data = json.loads((references.REFERENCES_DIR / references.file_name(cases)).read_text())
+    found = {(suite, policy): m["infeasible_successes"]
+             for suite, by_policy in data["results"].items()
+             for policy, m in by_policy.items()}
+    assert found and set(found.values()) == {0}, {k: v for k, v in found.items() if v}
