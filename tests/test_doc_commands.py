@@ -93,8 +93,6 @@ COMMANDS: dict[str, Run | Skip] = {
     "minebrake mass --slopes 10 30 40 --policy best-fixed --policy best-fixed+load "
     "--policy best-fixed+magnet --policy oracle":
         Run("minebrake mass --slopes 10 --policy best-fixed --policy best-fixed+magnet"),
-    "python bench/bench_env.py": Skip("a timing script of the repository: it prints figures for "
-                                      "docs/speed.md and asserts nothing"),
     # docs/controllers.md
     "minebrake benchmark --cases 20 --policy my_controller:SlipThreshold --out results/mine":
         Run(f"minebrake benchmark {SMALL} --policy my_controller:SlipThreshold --out results/mine",
