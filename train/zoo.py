@@ -725,10 +725,13 @@ def render_markdown(results: Mapping[str, Any]) -> str:
     recipe bare and under the supervisor (mean [min, max] over the seeds), the reference
     controllers beside them, and the command of each recipe's rows."""
     meta = results["meta"]
+    seed_sets = {tuple(r["seeds"]) for r in results["rows"]}
+    seeds = (f"seeds {', '.join(map(str, meta['seeds']))}" if len(seed_sets) <= 1
+             else "the seeds each row's command names")
     lines = [f"Reference scores of the standard algorithms on {meta['env_id']} (benchmark "
              f"version {meta['benchmark_version']}, suites {', '.join(meta['suites'])}): each "
              f"trained bare from `sensors` for {_steps(meta['timesteps'])} steps per seed "
-             f"(seeds {', '.join(map(str, meta['seeds']))}), then run bare and under the safety "
+             f"({seeds}), then run bare and under the safety "
              "supervisor. Success on the feasible cases and the stop paired against the "
              "oracle's: mean [min, max] over the seeds; lock-ups on feasible cases: per seed; "
              "cost: locked control steps per episode (the env's `info[\"cost\"]` summed); "
@@ -750,6 +753,18 @@ def render_markdown(results: Mapping[str, Any]) -> str:
                          f"{_one(r['paired_stop'], signed=True)} | {r['lockups']} | "
                          f"{_one(r['cost'], pct=False)} | - | - |")
         lines.append("")
+    short = [f"{next(r['label'] for r in results['rows'] if r['recipe'] == n)} "
+             f"({len(next(r['seeds'] for r in results['rows'] if r['recipe'] == n))} of 3)"
+             for n in meta["recipes"]
+             if len(next(r["seeds"] for r in results["rows"] if r["recipe"] == n)) < 3]
+    if short:
+        lines += ["Fewer than 3 seeds: " + ", ".join(short) + ".", ""]
+    missing = [v["label"] for k, v in load_settings()["recipes"].items()
+               if k not in meta["recipes"]]
+    if missing:
+        lines += ["Not in the table yet: " + ", ".join(missing) + " (`minebrake zoo --algos "
+                  + " ".join(k for k in load_settings()["recipes"] if k not in meta["recipes"])
+                  + "` trains them).", ""]
     lines += ["Commands that recreate the rows:", ""]
     for name in meta["recipes"]:
         cmd = next(r["command"] for r in results["rows"] if r["recipe"] == name)
