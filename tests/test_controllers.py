@@ -272,29 +272,33 @@ def test_specs_and_objects_give_the_same_rows_in_workers_and_in_this_process(use
 
 @pytest.mark.slow
 def test_the_docs_commands_benchmark_the_example_and_rank_it(user_folder):
-    """The two commands of the worked example, on a tiny benchmark (one suite, 2 cases), run
-    as the console script runs them (the current folder not on sys.path)."""
-    bench_args, board_args = doc_commands()
-    assert bench_args[:3] == ["benchmark", "--policy", SPEC]
+    """The worked example's commands (the quick benchmark, the full one, the leaderboard), the
+    quick one on a tiny benchmark (one suite, 2 cases), run as the console script runs them
+    (the current folder not on sys.path); the leaderboard as written."""
+    quick_args, full_args, board_args = doc_commands()
+    assert quick_args[:3] == ["benchmark", "--cases", "20"] and SPEC in quick_args
+    assert full_args[0] == "benchmark" and "--cases" not in full_args and SPEC in full_args
+    assert board_args[:2] == ["leaderboard", "--results"]
+    bench_args = [a for i, a in enumerate(quick_args) if i not in (1, 2)]
     res = minebrake(*bench_args, "--suites", "patch", "--cases", "2", "--workers", "2",
                     cwd=user_folder)
     assert res.returncode == 0, res.stderr
     out = user_folder / bench_args[bench_args.index("--out") + 1]
+    assert board_args[2] == str(Path(bench_args[bench_args.index("--out") + 1]) / "results.json")
     with open(out / "episodes.csv") as fh:
         eps = [e for e in csv.DictReader(fh) if e["policy"] == "slip-threshold"]
     assert [e["case"] for e in eps] == ["patch-000", "patch-001"]
     assert all(e["success"] in ("True", "False") for e in eps)
     meta = json.loads((out / "results.json").read_text())["meta"]
     assert meta["command"].startswith(f"minebrake benchmark --policy {SPEC}")
-    # the committed leaderboard file is another benchmark (100 cases per suite): refused
-    committed = "docs/results/leaderboard.json"
-    assert committed in board_args
-    board_args = [str(REPO / a) if a == committed else a for a in board_args]
+    # as written: a 2-case run of one suite matches no shipped reference, so it is ranked
+    # alone and the page names the references that exist
     res = minebrake(*board_args, cwd=user_folder)
-    assert res.returncode == 2 and "another benchmark" in res.stderr, res.stderr
+    assert res.returncode == 0, res.stderr
+    assert "slip-threshold" in res.stdout and "cases" in res.stdout
+    assert not (user_folder / "docs").exists()
     page = user_folder / "board.md"
-    res = minebrake("leaderboard", "--results", out / "results.json", "--out", page,
-                    cwd=user_folder)
+    res = minebrake(*board_args, "--out", page, cwd=user_folder)
     assert res.returncode == 0, res.stderr
     rows = [ln for ln in page.read_text().splitlines() if ln.startswith("| ") and "---" not in ln]
     assert any("slip-threshold" in r and "deployable" in r for r in rows)
