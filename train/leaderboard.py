@@ -324,12 +324,13 @@ ZOO_SECTION = """
 ## The standard algorithms
 
 Plain PPO, SAC, TD3, RecurrentPPO and a Lagrangian PPO on the env's cost signal learning the
-torque and the magnet end to end from `sensors`, trained bare (3 seeds each, the same step
-budget for every algorithm; the recipes are RL Zoo files in `train/zoo/hyperparams`) and run on
-the held-out benchmark bare and under the safety supervisor, beside the structured learned
-controller and the baselines on the same cases. `minebrake zoo` recreates the table (about
-2.5 hours on 2 cores); `minebrake zoo --render train/zoo/results.json --page
-docs/leaderboard.md` puts the stored one here.
+torque and the magnet end to end from `sensors`, trained bare (the same step budget for every
+algorithm, the seeds each row's command names; the recipes are RL Zoo files in
+`train/zoo/hyperparams`) and run on the held-out benchmark bare and under the safety
+supervisor, beside the structured learned controller and the baselines on the same cases.
+`minebrake zoo` recreates the table (its last line gives the time it takes on one core;
+`--workers` spreads the runs over cores); `minebrake zoo --render train/zoo/results.json
+--page docs/leaderboard.md` puts the stored one here. docs/benchmark.md says what it shows.
 
 """
 
