@@ -650,7 +650,7 @@ class LayoutField:
         return int(np.prod(self.shape, dtype=np.int64))
 
 
-def _record(fields: Sequence[LayoutField]) -> np.dtype:
+def record_dtype(fields: Sequence[LayoutField]) -> np.dtype:
     """The packed structured dtype of `fields`, in order, each float64 (of its shape)."""
     return np.dtype([(f.name, np.float64, f.shape) for f in fields])
 
@@ -741,10 +741,10 @@ DEVIATE_FIELDS: tuple[LayoutField, ...] = (
     LayoutField("fault", (MAX_FAULTS, 2), "1", "per fault (`source`): its hit draw (the "
                 "normal CDF against an intermittent `level`) and its sign or noise deviate"),
 )
-SETTINGS_DTYPE = _record(SETTINGS_FIELDS)
-STATE_DTYPE = _record(STATE_FIELDS)
-FAULT_DTYPE = _record(FAULT_FIELDS)
-DEVIATES_DTYPE = _record(DEVIATE_FIELDS)
+SETTINGS_DTYPE = record_dtype(SETTINGS_FIELDS)
+STATE_DTYPE = record_dtype(STATE_FIELDS)
+FAULT_DTYPE = record_dtype(FAULT_FIELDS)
+DEVIATES_DTYPE = record_dtype(DEVIATE_FIELDS)
 #: each fault kind's parameters (FAULT_PARAMETERS) and the fault-row field that holds them
 FAULT_ROW_PARAMETERS: dict[str, dict[str, str]] = {
     "dead": {}, "stuck": {}, "drift": {"rate": "level"},

@@ -11,14 +11,12 @@ reason code is a float, the rows being plain float arrays.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Sequence
-
 import numba as nb
 import numpy as np
 
 from envs.observation import OBS_SCALE, SENSOR_OBS_NAMES
-from envs.sensors import NSC, SENSOR_CHANNELS
+# the named-record helpers are the sensor model's (one definition of a record's layout)
+from envs.sensors import NSC, SENSOR_CHANNELS, LayoutField, record_dtype, slot  # noqa: F401
 
 #: why a channel was isolated (the code in a state's `why`, and the diagnostics' name)
 REASONS = ("", "frozen", "zero", "pair", "above-train", "no-echo", "jump", "below-wheels",
@@ -113,21 +111,6 @@ SETTINGS: dict[str, tuple[float, str, str]] = {
                            "both torques are below this"),
 }
 SETTING_NAMES = tuple(SETTINGS)
-
-
-@dataclass(frozen=True)
-class LayoutField:
-    """One field of a per-train record: its name, shape (() for a number), unit and meaning."""
-
-    name: str
-    shape: tuple[int, ...]
-    unit: str
-    meaning: str
-
-
-def _record(fields: Sequence[LayoutField]) -> np.dtype:
-    """The packed structured dtype of `fields`, in order, each float64 (of its shape)."""
-    return np.dtype([(f.name, np.float64, f.shape) for f in fields])
 
 
 #: one train's parameters: every setting (SETTINGS, by its name), then what
@@ -225,18 +208,11 @@ STATE_FIELDS: tuple[LayoutField, ...] = (
     LayoutField("manyup", (), "1", "samples in a row with three or more wheels above the "
                 "reference"),
 )
-PARAMS_DTYPE = _record(PARAMS_FIELDS)
-STATE_DTYPE = _record(STATE_FIELDS)
+PARAMS_DTYPE = record_dtype(PARAMS_FIELDS)
+STATE_DTYPE = record_dtype(STATE_FIELDS)
 #: the float64 slots of a parameter row and of a state row
 NP = PARAMS_DTYPE.itemsize // 8
 NS = STATE_DTYPE.itemsize // 8
-
-
-def slot(dtype: np.dtype, name: str) -> int:
-    """The float64 slot where field `name` of a record `dtype` begins in its float row."""
-    if name not in (dtype.names or ()):
-        raise KeyError(f"no field {name!r} in this layout; fields: {list(dtype.names or ())}")
-    return dtype.fields[name][1] // 8
 
 
 def records(rows: np.ndarray, dtype: np.dtype) -> np.ndarray:
