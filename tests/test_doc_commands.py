@@ -83,7 +83,6 @@ COMMANDS: dict[str, Run | Skip] = {
     "minebrake compare": Skip("the main job, run above with small flags "
                               "(the first command's test form)"),
     'python -m pytest -q -m "not slow"': Skip("the test command itself: it runs this test"),
-    ".ci/run": Skip("CI itself: it builds its own venv and runs the whole suite"),
     "minebrake compare --model default --out docs/results":
         Run("minebrake compare --model default --cases 1 --workers 1 --out docs/results",
             files=("docs/results/headline.md",)),

@@ -149,6 +149,7 @@ def test_a_short_run_on_sensors_beats_random(short_run):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")
 @pytest.mark.parametrize("backend", ["process", "ray"])
 def test_train_seeds_in_parallel(tmp_path, backend):
     if backend == "ray":

@@ -178,6 +178,7 @@ def _sweep_rows(backend: str) -> list[dict]:
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")
 def test_ray_sweep_equals_process_pool():
     ray = pytest.importorskip("ray")
     pool = _sweep_rows("process")

@@ -133,7 +133,7 @@ def gif_bytes(frames: Sequence[np.ndarray], fps: float) -> bytes:
         a = np.asarray(f)
         if a.shape != shape or a.ndim != 3 or a.shape[2] != 3:
             raise ValueError(f"frames must be H x W x 3 of one size, got {a.shape} after {shape}")
-        images.append(Image.fromarray(a.astype(np.uint8), "RGB").quantize(
+        images.append(Image.fromarray(a.astype(np.uint8)).quantize(  # H x W x 3: RGB
             colors=64, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE))
     buf = io.BytesIO()
     images[0].save(buf, format="GIF", save_all=True, append_images=images[1:],
