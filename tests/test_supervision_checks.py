@@ -49,6 +49,17 @@ def test_isolate_keeps_the_first_reason_and_time():
     assert s["iso"].sum() == 1.0
 
 
+def test_isolating_the_radar_drops_what_was_learnt_on_it():
+    """The wheels' calibration onto the radar's scale and the accelerometer's bias learnt on
+    the radar go with it (a lying radar corrupts both); isolating a wheel keeps them."""
+    s = _state(time=2.0, rho=1.08, abias=0.09, bin=0.07)
+    s["rho_ax"][:] = (3.0, 3.1)
+    C.isolate(s, 2, REASONS.index("pair"))
+    assert s["rho"] == 1.08 and s["abias"] == 0.09 and s["rho_ax"][0] == 3.0
+    C.isolate(s, RADAR, REASONS.index("noisy"))
+    assert s["rho"] == 1.0 and s["abias"] == 0.0 and list(s["rho_ax"]) == [0.0, 0.0]
+
+
 def test_glitches_decay_into_intermittent_only_at_the_limit():
     P, s = _params(), _state()
     C.glitch(s, RADAR, P)
@@ -124,6 +135,37 @@ def test_two_wheels_apart_for_pair_samples_isolate_the_one_away_from_the_others(
     res = _pair_stream(P, s, [healthy, low, low, low])
     assert [x[1] for x in res] == [None, None, None, "pair"]  # pair_samples 3
     assert res[-1][0] is None  # wheel 11 agrees with the other axle
+
+
+def test_a_wheel_drifting_up_on_a_slipping_axle_is_isolated_not_its_healthy_partner():
+    """The train at 5 m/s, the other axle at 4.9, axle 1 braked at 12 % slip (4.4 m/s): its
+    wheel 11 drifts up to 5.3, 0.35 above the others' speed (4.95), and its healthy partner is
+    0.55 below it (the datasheet's noise puts the pair's limit near 0.8 m/s apart); the one
+    farther from the others would be the partner. A braked
+    axle runs slower than the train, never faster: wheel 11 is the one isolated. A wheel far
+    below the slip a braked axle runs at is still the faulty one."""
+    P, s = _params(), _state(time=0.5)
+    up = [_readings(wheels=(4.4 + 0.1 * j, 4.4, 4.9, 4.9)) for j in range(10)]
+    up += [_readings(wheels=(5.3, 4.4, 4.9, 4.9))] * 4  # 0.9 apart: past the pair's noise
+    res = _pair_stream(P, s, up)
+    assert res[-1][:2] == ("pair", None)
+    P, s = _params(), _state(time=0.5)  # wheel 12 drifting down far past the slip: it
+    down = [_readings(wheels=(4.9, 4.9 - 0.1 * j, 4.9, 4.9)) for j in range(20)]
+    down += [_readings(wheels=(4.9, 2.9, 4.9, 4.9))] * 4
+    res = _pair_stream(P, s, down)
+    assert res[-1][:2] == (None, "pair")
+
+
+@pytest.mark.parametrize("noise", [0.01, 0.03])
+def test_the_pair_checks_measure_the_wheels_noise(noise):
+    """An axle's two wheels with white noise `noise` (below the datasheet's 0.05 m/s) for
+    20 s: the noise measured on their difference's changes (a 2 s mean, from the datasheet's)
+    is within a fifth of it."""
+    P, s = _params(), _state(time=2.0, wsig2=0.05 ** 2)  # the datasheet's, until measured
+    rng = np.random.default_rng(1)
+    stream = [_readings(wheels=tuple(3.0 + noise * rng.standard_normal(4))) for _ in range(200)]
+    _pair_stream(P, s, stream, v=3.0)
+    assert np.sqrt(s["wsig2"]) == pytest.approx(noise, rel=0.2)
 
 
 def test_a_single_jump_of_one_wheel_is_rejected_and_counted_not_isolated():

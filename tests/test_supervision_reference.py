@@ -80,14 +80,53 @@ def test_the_reference_never_changes_faster_than_the_deceleration_bounds():
 
 def test_without_the_radar_sliding_wheels_pull_the_reference_down_slowly():
     P = _params()
-    s = _state(vref=5.0, ahi=9.0, alo=-9.0)
+    s = _state(vref=5.0, ahi=9.0, alo=-9.0, wsig2=P["wheel_noise"] ** 2)
     s["iso"][RADAR] = 1.0
     R.reference_speed(s, P, _readings(wheels=(3.0,) * 4, radar=0.0), 5.0, True, False, 3.0, DT)
-    assert s["vref"] == pytest.approx(5.0 + P["pull_down"] * (3.0 - 5.0))
+    w, band = R.fastest_wheel_estimate(s, P, 3.0)  # less its noise's excess
+    assert 2.9 < w < 3.0 and 0.0 < band < 0.2
+    assert s["vref"] == pytest.approx(5.0 + P["pull_down"] * (w - 5.0))
     s = _state(vref=5.0, ahi=9.0, alo=-9.0)
     s["iso"][RADAR] = 1.0  # a faster wheel: followed, but a train barely speeds up
     R.reference_speed(s, P, _readings(wheels=(6.0,) * 4, radar=0.0), 5.0, True, False, 6.0, DT)
     assert s["vref"] == pytest.approx(5.0 + 0.5 * DT)
+
+
+def test_without_the_radar_the_reference_at_walking_pace_is_the_wheels_not_their_noise_top():
+    """Four wheels rolling at 0.3 m/s with the noise measured (the datasheet's, and none),
+    the radar isolated, the accelerometer reading no deceleration: over 400 samples the
+    reference's mean stays within 0.015 m/s of the train's speed, where the fastest of the
+    four noisy wheels reads 0.05 m/s high on average (and a reference that followed it up at
+    once would ride 0.1 m/s high, a slip of a third)."""
+    P = _params()
+    sigma = float(np.hypot(P["wheel_noise"], P["wheel_jitter"] * 0.3))
+    for noise in (sigma, 0.0):
+        rng = np.random.default_rng(0)
+        s = _state(vref=0.3, ahi=9.0, alo=-9.0, wsig2=noise ** 2)
+        s["iso"][RADAR] = 1.0
+        refs, tops = [], []
+        for _ in range(400):
+            wheels = 0.3 + noise * rng.standard_normal(4)
+            w_max = float(wheels.max())
+            R.reference_speed(s, P, _readings(wheels=tuple(wheels), radar=0.0, accel=0.0),
+                              float(s["vref"]), True, False, w_max, DT)
+            refs.append(float(s["vref"]))
+            tops.append(w_max)
+        assert abs(np.mean(refs[50:]) - 0.3) < 0.015
+        assert np.mean(tops) - 0.3 > (0.04 if noise else -1e-12)
+
+
+def test_without_the_radar_idle_wheels_pull_the_reference_by_the_reference_gain():
+    """With little torque on both axles for 0.5 s the wheels roll at the train's speed: a
+    reference 0.3 m/s above them (a carried speed running high) moves `reference_gain` of the
+    way to them in one sample, where braked wheels move it by `pull_down` only."""
+    P = _params()
+    for idle, gain in ((0.6, P["reference_gain"]), (0.0, P["pull_down"])):
+        s = _state(vref=2.0, ahi=9.0, alo=-9.0, idle_t=idle, wsig2=0.0)
+        s["iso"][RADAR] = 1.0
+        R.reference_speed(s, P, _readings(wheels=(1.7,) * 4, radar=0.0), 2.0, True, False,
+                          1.7, DT)
+        assert s["vref"] == pytest.approx(2.0 + gain * (1.7 - 2.0))
 
 
 def test_the_calibration_takes_the_wheels_scale_onto_the_radar_while_they_roll():

@@ -60,16 +60,22 @@ def test_the_safety_timer_restores_the_fallback_torque_after_timer_s_below_the_f
     assert st["over"][0, 0] == pytest.approx((30 - timer) * DT)
 
 
-def test_the_timer_leaves_a_sliding_axle_and_a_train_at_rest_alone():
+def test_the_timer_leaves_a_sliding_axle_and_a_train_at_rest_alone_the_creep_guard_holds_it():
     P, S, st = _rows(tfb=1200.0, vref=5.0)
     st["wax"] = 3.0  # well below the reference: the axles slide, a release is right
     for _ in range(40):
         act = _guard(P, S, [-1.0, -1.0, -1.0])
     assert _torque(act[0, 0]) == 0.0 and st["low"][0, 0] == 0.0
-    P, S, st = _rows(tfb=1200.0, vref=0.01)  # standstill
+    # standstill (or a creep the reference reads as one): the timer leaves it alone, the
+    # creep guard holds it from creep_s on, with a floor that rises from the torque asked
+    P, S, st = _rows(tfb=1200.0, vref=0.01, aref=0.0)
+    got = []
     for _ in range(40):
         act = _guard(P, S, [-1.0, -1.0, -1.0])
-    assert _torque(act[0, 0]) == 0.0
+        got.append(_torque(act[0, 0]))
+    creep = int(round(SupervisorCore().settings["creep_s"] / DT))
+    assert got[:creep - 1] == [0.0] * (creep - 1) and st["low"][0, 0] == 0.0
+    assert got[-1] > got[creep] > 0.0
 
 
 def test_the_creep_guard_raises_a_floor_on_a_train_that_barely_slows():

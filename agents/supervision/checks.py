@@ -22,11 +22,19 @@ from .layout import (ACCEL, R_ABOVE, R_BELOW, R_FROZEN, R_IDLE, R_INTERMITTENT, 
 
 @nb.njit(cache=True)
 def isolate(s, c: int, why: int) -> None:
-    """Isolate channel c for good, with the time and the reason (the first one kept)."""
+    """Isolate channel c for good, with the time and the reason (the first one kept). What
+    was learnt on an isolated radar carries its error: the wheels' calibration onto its scale
+    is dropped (the nominal diameter again), and so is the accelerometer's bias learnt on it
+    (0 again, the datasheet's mean: a lying radar also corrupts what the rolling checks
+    measured, so `bin` cannot stand in)."""
     if s.iso[c] == 0.0:
         s.iso[c] = 1.0
         s.iso_t[c] = s.time
         s.why[c] = why
+        if c == RADAR:
+            s.abias = 0.0
+            s.rho = 1.0
+            s.rho_ax[0] = s.rho_ax[1] = 0.0
 
 
 @nb.njit(cache=True)
@@ -102,11 +110,15 @@ def pair_apart(s, P, r: np.ndarray, i: int, v_pred: float, rho: float,
 @nb.njit(cache=True)
 def noisy_wheel(s, P, r: np.ndarray, i: int, dt: float) -> bool:
     """Axle i's reading difference changing by more than `pair_noise_m_s` RMS (1 s means):
-    the wheel whose own reading changes more is noisy. True if one was isolated."""
+    the wheel whose own reading changes more is noisy. True if one was isolated. The same
+    changes measure the wheels' noise (`wsig2`)."""
     k, p = 2 * i, 2 * i + 1
     w_v = min(dt / 1.0, 1.0)
     dd = (r[k] - r[p]) - (s.prevphys[k] - s.prevphys[p])
     s.dvar[i] += w_v * (dd * dd - s.dvar[i])
+    # the wheels' own noise: an axle's two wheels turn alike, so the change of their
+    # difference is four times a reading's noise variance (white noise); a 2 s mean
+    s.wsig2 += min(dt / 2.0, 1.0) * (0.25 * dd * dd - s.wsig2)
     for kk in (k, p):
         dk = r[kk] - s.prevphys[kk]
         s.wvar[kk] += w_v * (dk * dk - s.wvar[kk])
@@ -119,7 +131,8 @@ def noisy_wheel(s, P, r: np.ndarray, i: int, dt: float) -> bool:
 @nb.njit(cache=True)
 def pair_verdict(s, P, r: np.ndarray, i: int, v_pred: float, rho: float) -> None:
     """Axle i's wheels apart for `pair_samples`: the one farther from what the other sensors
-    say (the median of the other axle's healthy wheels and the reference) is faulty."""
+    say (the mean of the reference and the other axle's healthy wheels), a reading below it
+    counted only past the slip a braked axle may run at, is faulty."""
     if s.pair_n[i] < P.pair_samples:
         return
     iso = s.iso
@@ -134,7 +147,15 @@ def pair_verdict(s, P, r: np.ndarray, i: int, v_pred: float, rho: float) -> None
             n_o += 1
     if n_o > 0:
         e = 0.5 * (e + tot / n_o)
-    bad = k if abs(r[k] - e) > abs(r[p] - e) else p
+    # a braked axle turns no faster than the train, but may run up to `pair_slip_share`
+    # slower without a fault: a reading above `e` counts in full, one below it only past
+    # that slip (else a drift up on a slipping axle isolates its healthy partner)
+    allow = P.pair_slip_share * e
+    dk = max(r[k] - e, 0.0) + max(e - r[k] - allow, 0.0)
+    dp = max(r[p] - e, 0.0) + max(e - r[p] - allow, 0.0)
+    if dk == dp:  # both within the band: the one farther from e
+        dk, dp = abs(r[k] - e), abs(r[p] - e)
+    bad = k if dk > dp else p
     isolate(s, bad, R_PAIR)
 
 

@@ -45,6 +45,9 @@ SETTINGS: dict[str, tuple[float, str, str]] = {
     "pair_share": (0.04, "1", "... plus this share of the reference speed and half their mean "
                    "change since the last sample ..."),
     "pair_samples": (3, "1", "... for this many samples in a row: one of them is faulty"),
+    "pair_slip_share": (0.2, "1", "... the one farther from the other sensors' speed is "
+                        "faulty, a reading below it counted only past this share of it (the "
+                        "slip a braked axle may run at without a fault)"),
     "pair_noise_m_s": (0.25, "m/s", "the RMS change of an axle's two readings' difference "
                        "(1 s mean) above this: the wheel whose own reading changes more is noisy"),
     "above_m_s": (0.3, "m/s", "a wheel faster than the reference speed by this ..."),
@@ -179,6 +182,9 @@ STATE_FIELDS: tuple[LayoutField, ...] = (
     LayoutField("prevphys", (NSC,), "channel unit", "the last sample's readings"),
     LayoutField("dvar", (2,), "(m/s)^2", "mean square change of each axle's reading difference"),
     LayoutField("wvar", (4,), "(m/s)^2", "mean square change of each wheel's reading"),
+    LayoutField("wsig2", (), "(m/s)^2", "a wheel reading's noise variance, measured on the "
+                "healthy axles' reading differences (a 2 s mean; the datasheet's until "
+                "then, never above it)"),
     LayoutField("idle_t", (), "s", "how long both modelled torques have been low"),
     LayoutField("wmax", (), "m/s", "the fastest healthy wheel, last sample (radar's scale)"),
     LayoutField("abias", (), "m/s^2", "the accelerometer's bias estimate"),

@@ -9,6 +9,8 @@ parameters `P` and state `s` (records of ``agents.supervision.layout``).
 
 from __future__ import annotations
 
+import math
+
 import numba as nb
 import numpy as np
 
@@ -62,6 +64,7 @@ def first_observation(s, P, r: np.ndarray, obs: np.ndarray, out: np.ndarray) -> 
         s.prev[c] = obs[OBS_INDEX[c]]
         s.prevphys[c] = r[c]
     s.rvar = P.radar_noise ** 2
+    s.wsig2 = P.wheel_noise ** 2 + (P.wheel_jitter * w_med) ** 2  # until measured
     s.vin = s.vref
     s.roll_last = -1e9
 
@@ -100,13 +103,35 @@ def calibrate(s, P, r: np.ndarray, radar_ok: bool) -> None:
             s.rho = s.rho_r / s.rho_w
 
 
+#: the expected maximum of n standard normal samples (n healthy wheels: 0 to 4), and its
+#: standard deviation
+MAX_OF_NORMALS = np.array([0.0, 0.0, 0.5642, 0.8463, 1.0294])
+MAX_OF_NORMALS_STD = np.array([0.0, 1.0, 0.8256, 0.7480, 0.7012])
+
+
+@nb.njit(cache=True)
+def fastest_wheel_estimate(s, P, w_max: float) -> tuple[float, float]:
+    """The fastest healthy wheel's speed less the expected excess of a maximum of the healthy
+    wheels' noise (as measured, `wsig2`, at most the datasheet's white noise and jitter; the
+    wheels' speeds alike), and two standard deviations of that maximum: the margin past which
+    it lifts the reference."""
+    n = 0
+    for k in range(4):
+        if s.iso[k] == 0.0:
+            n += 1
+    sigma = math.sqrt(min(s.wsig2, P.wheel_noise ** 2 + (P.wheel_jitter * w_max) ** 2))
+    return max(w_max - MAX_OF_NORMALS[n] * sigma, 0.0), 2.0 * MAX_OF_NORMALS_STD[n] * sigma
+
+
 @nb.njit(cache=True)
 def reference_speed(s, P, r: np.ndarray, v_pred: float, moving: bool, radar_ok: bool,
                     w_max: float, dt: float) -> float:
     """The new reference speed (written to `vref`; the last one returned): the radar where
     it reads plausibly; below its range the faster axle pulls the carried speed; without it
-    (or at rest) the fastest wheel, but a train barely speeds up, and every wheel slower
-    pulls it down by `pull_down`; never faster than the deceleration bounds allow."""
+    (or at rest) the fastest wheel (:func:`fastest_wheel_estimate`): with little torque on both
+    axles for 0.5 s it pulls the reference by `reference_gain` (the wheels roll), else where
+    it is surely faster it lifts it, but a train barely speeds up, and else it pulls it by
+    `pull_down`; never faster than the deceleration bounds allow."""
     iso = s.iso
     v_old = s.vref
     if radar_ok:
@@ -116,10 +141,20 @@ def reference_speed(s, P, r: np.ndarray, v_pred: float, moving: bool, radar_ok: 
         # below the radar's range: the faster axle pulls the carried speed
         v_new = v_pred + P.low_pull * (max(s.wax[0], s.wax[1]) - v_pred)
     elif iso[RADAR] > 0.0 or not moving:
-        if w_max >= v_pred:  # the fastest wheel, but a train barely speeds up
-            v_new = min(w_max, v_old + 0.5 * dt)
-        else:  # every wheel slower: slides, or the carried speed runs high
-            v_new = v_pred + P.pull_down * (w_max - v_pred) if w_max >= 0.0 else v_pred
+        # the fastest wheel, less its noise's expected excess; it lifts the reference only
+        # past two of its standard deviations, and to that margin below it (else the
+        # reference rides the noise's top: +0.1 m/s, a slip of a third at walking pace)
+        if w_max < 0.0:
+            v_new = v_pred
+        else:
+            w, band = fastest_wheel_estimate(s, P, w_max)
+            if s.idle_t >= 0.5:  # little torque on both axles: the wheels roll (checks'
+                # radar_above_idle), at the train's speed either way
+                v_new = v_pred + P.reference_gain * (w - v_pred)
+            elif w - band > v_pred:  # a faster wheel, but a train barely speeds up
+                v_new = min(w - band, v_old + 0.5 * dt)
+            else:  # no wheel surely faster: slides, or the carried speed runs high
+                v_new = v_pred + P.pull_down * (w - v_pred)
     else:
         v_new = v_pred
     # the reference never changes faster than the train can: the deceleration bounds
@@ -180,12 +215,8 @@ def rolling_verdict(s, P, r: np.ndarray, a: float, dt: float) -> None:
     if rv > 0.0 and abs(rv - w) > tol:
         s.roll_bad += 1.0
         if s.roll_bad >= 2.0:
-            isolate(s, RADAR, R_ROLLING)
-            # the wheels' calibration onto the radar's scale took the lying radar's
-            # readings: dropped (the nominal diameter again); the rolling axle is the
-            # train's speed, the reference starts there
-            s.rho = 1.0
-            s.rho_ax[0] = s.rho_ax[1] = 0.0
+            isolate(s, RADAR, R_ROLLING)  # (its calibration dropped with it)
+            # the rolling axle is the train's speed, the reference starts there
             s.vref = min(s.vref, 0.5 * (r[k] + r[p]))
         else:
             again = True

@@ -87,8 +87,10 @@ def guard(act: np.ndarray, PR: np.ndarray, S: np.ndarray, FB: np.ndarray, FBMAG:
         else:
             floor = P.floor_share * s.tfb
             v = s.vref
-            # the creep guard: slow, and barely slowing down, for creep_s
-            if P.timer_speed_m_s < v < P.creep_speed_m_s and s.aref < P.creep_decel_m_s2:
+            # the creep guard: slow, and barely slowing down, for creep_s (down to
+            # standstill: a reference at walking pace may read a creep as a stop, and a
+            # floor on a train at rest holds it)
+            if v < P.creep_speed_m_s and s.aref < P.creep_decel_m_s2:
                 s.creep_t += dt
             else:
                 s.creep_t = 0.0
