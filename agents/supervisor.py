@@ -273,7 +273,7 @@ class SupervisorCore:
         # the fallback on every row: where its mode begins it takes over from the torque
         # applied (at least its first application), its counts from there
         handover.begin_fallback(st, self.fallback.state, was, starts,
-                                self.fallback.settings["start_share"])
+                                self.fallback.settings["start_share"], out)
         self._fb_cmd, self._fb_mag = self.fallback.act(out, starts)
         handover.blind_axles(st, self._fb_cmd)
         return out

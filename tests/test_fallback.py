@@ -195,3 +195,27 @@ def test_it_stops_safety_case_9_with_the_ground_speed_and_the_accelerometer_dead
     assert ep.lock_time_share < 0.05
     slides = pol.releases(0)["slides"]
     assert sum(slides["axle_1"].values()) + sum(slides["axle_2"].values()) >= 2
+
+
+def test_the_fallback_taking_over_from_a_wheel_pair_drifting_up_stops_the_train():
+    """The paper's 58 t train on 35 per mille, dirty rail, 3 m/s: both wheel sensors of axle 1
+    drift up at 0.3 m/s per s from 0 s (one cable, a common cause). Both are isolated and the
+    fallback mode takes over; its wheel memory restarts on the repaired readings, so the
+    drifted readings it tracked until then read as no slide, and it stops the train within
+    40 m (tracking on from them it released both axles again and again and ran to 50 m)."""
+    import gymnasium as gym
+
+    from agents.loading import load_policy
+    from train.evaluation import run_episode
+
+    cfg = {"mass_t": 58.0, "slope_permille": 35.0, "rail": "dirty", "speed_m_s": 3.0,
+           "device_available": True}
+    faults = [{"channel": ["wheel_speed_11", "wheel_speed_12"], "kind": "drift",
+               "start_s": 0.0, "rate": 0.3}]
+    pol = load_policy("slip")
+    env = gym.make("envs:MineTrainBraking-v2", scenario=cfg, sensor_faults=faults,
+                   **pol.env_kwargs)
+    ep, _ = run_episode(pol, env, seed=20261225)
+    assert ep.diagnostics["fallback_s"] is not None
+    assert set(ep.diagnostics["isolated"]) >= {"wheel_speed_11", "wheel_speed_12"}
+    assert ep.stopped and ep.distance_m < 40.0

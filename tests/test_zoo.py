@@ -607,3 +607,32 @@ def test_a_trained_recurrent_ppo_is_evaluated_with_its_lstm_state(tmp_path, monk
     for (_, returned), (given, _) in zip(seen, seen[1:]):
         assert given is returned  # the (hidden, cell) tuples of the LSTMs, handed on
     assert not np.allclose(seen[1][1][0], seen[-1][1][0])  # the memory changes
+
+
+def _zoo_results(recipe: str, seeds: list[int], success: list[float], timesteps: int = 1000):
+    """A small results dict in collect()'s shape: one recipe, one evaluation, one size."""
+    meta = {"format": Z.FORMAT, "env_id": Z.ENV_ID, "benchmark_version": 2, "suites": ["random"],
+            "cases": [20], "recipes": [recipe], "seeds": seeds, "timesteps": timesteps,
+            "references": [], "command": "", "created": "", "compute_s": 10.0}
+    row = {"recipe": recipe, "label": recipe.upper(), "algo": "ppo", "evaluation": "bare",
+           "cases": 20, "seeds": seeds, "timesteps": timesteps, "command": "",
+           **{k: Z.spread(success if k == "success" else [1.0] * len(seeds))
+              for k in Z.SPREAD_KEYS}}
+    return {"meta": meta, "rows": [row], "references": [{"controller": "oracle"}]}
+
+
+def test_merging_seeds_joins_each_rows_values_in_seed_order_and_refuses_a_seed_twice():
+    stored = _zoo_results("ppo_lstm", [0], [0.6])
+    more = _zoo_results("ppo_lstm", [2, 1], [0.9, 0.7])
+    merged = Z.merge_seeds(stored, more)
+    (row,) = merged["rows"]
+    assert row["seeds"] == [0, 1, 2] and row["success"]["values"] == [0.6, 0.7, 0.9]
+    assert row["success"]["mean"] == pytest.approx(0.7333333) and row["success"]["min"] == 0.6
+    assert "--seeds 0 1 2" in row["command"] and merged["meta"]["compute_s"] == 20.0
+    assert merged["meta"]["seeds_per_recipe"] == {"ppo_lstm": [0, 1, 2]}
+    assert merged["references"] == stored["references"]
+    assert stored["rows"][0]["seeds"] == [0]  # the inputs are left as they were
+    with pytest.raises(ValueError, match=r"seeds \[0\] twice"):
+        Z.merge_seeds(stored, _zoo_results("ppo_lstm", [0], [0.5]))
+    with pytest.raises(ValueError, match="timesteps"):
+        Z.merge_seeds(stored, _zoo_results("ppo_lstm", [1], [0.5], timesteps=2000))

@@ -668,6 +668,52 @@ def collect(out: str | os.PathLike, names: Sequence[str], seeds: Sequence[int],
     return {"meta": meta, "rows": rows_out, "references": refs_out}
 
 
+#: the per-seed quantities of a row (each a :func:`spread` over its seeds)
+SPREAD_KEYS = ("success", "paired_stop", "lockups", "cost", "train_wall_s", "eval_wall_s")
+
+
+def merge_seeds(stored: Mapping[str, Any], more: Mapping[str, Any]) -> dict[str, Any]:
+    """`stored` with the seeds of `more` (both :func:`collect` results of the same recipes'
+    settings, benchmark and step budget) added to the rows of the same recipe, evaluation and
+    cases: each quantity's values joined in seed order and its spread taken again, the
+    commands and the compute summed. A seed in both, or a row or setting that differs, is an
+    error: no run is counted twice or reported as another's."""
+    sm, mm = stored["meta"], more["meta"]
+    for key in ("env_id", "benchmark_version", "suites", "cases", "timesteps"):
+        if sm[key] != mm[key]:
+            raise ValueError(f"cannot merge zoo results: {key} {sm[key]!r} != {mm[key]!r}")
+    rows = [dict(r) for r in stored["rows"]]
+    index = {(r["recipe"], r["evaluation"], r["cases"]): r for r in rows}
+    for add in more["rows"]:
+        key = (add["recipe"], add["evaluation"], add["cases"])
+        if key not in index:
+            rows.append(dict(add))
+            index[key] = rows[-1]
+            continue
+        row = index[key]
+        if set(row["seeds"]) & set(add["seeds"]):
+            raise ValueError(f"cannot merge zoo results: {key} has seeds "
+                             f"{sorted(set(row['seeds']) & set(add['seeds']))} twice")
+        n_seeds = len(row["seeds"]) + len(add["seeds"])
+        pairs = sorted(zip(row["seeds"] + add["seeds"], range(n_seeds)))
+        order = [i for _, i in pairs]
+        row["seeds"] = [s for s, _ in pairs]
+        for k in SPREAD_KEYS:
+            values = row[k]["values"] + add[k]["values"]
+            row[k] = spread([values[i] for i in order])
+        row["command"] = zoo_command([row["recipe"]], row["seeds"], sm["timesteps"],
+                                     sm["cases"])
+    recipes = list(dict.fromkeys([*sm["recipes"], *mm["recipes"]]))
+    per_recipe = {name: next(r["seeds"] for r in rows if r["recipe"] == name)
+                  for name in recipes}
+    seeds = sorted({s for v in per_recipe.values() for s in v})
+    meta = {**sm, "recipes": recipes, "seeds": seeds, "seeds_per_recipe": per_recipe,
+            "command": zoo_command(recipes, seeds, sm["timesteps"], sm["cases"]),
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "compute_s": float(sm.get("compute_s") or 0.0) + float(mm.get("compute_s") or 0.0)}
+    return {"meta": meta, "rows": rows, "references": list(stored["references"])}
+
+
 def write_results(results: Mapping[str, Any], out: str | os.PathLike) -> dict[str, Path]:
     """``zoo.json`` (the results) and ``zoo.md`` (:func:`render_markdown`) in `out`."""
     out = Path(out)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .layout import I_TIME, OBS_INDEX, R_RESIDUAL, TQ
+from .layout import I_TIME, OBS_INDEX, OBS_SCALES, R_RESIDUAL, TQ
 
 
 def isolate_torque_sensors(st: np.ndarray, bad: np.ndarray, starts: np.ndarray,
@@ -37,10 +37,13 @@ def torque_view(st: np.ndarray, out: np.ndarray, view: np.ndarray, verdict: np.n
 
 
 def begin_fallback(st: np.ndarray, fb: np.ndarray, was: np.ndarray, starts: np.ndarray,
-                   start_share: float) -> None:
+                   start_share: float, out: np.ndarray) -> None:
     """Where the fallback mode began this step (not at an episode's start, not before:
     `was`), the fallback takes over from the torque applied, at least `start_share` of the
-    fallback torque; its counts start there."""
+    fallback torque; its counts start there. Its wheel memory (the reference, each axle's
+    last speed and pair difference) restarts on the repaired observation `out`: it tracked
+    the raw readings until now, and a faulty wheel that ended the checks would read as a
+    slide of every axle (a wheel pair drifting up had lifted the reference)."""
     new = np.flatnonzero((st["fallback"] > 0.0) & ~was & ~starts)
     if new.size:
         start = start_share * st["tfb"][new]
@@ -48,9 +51,10 @@ def begin_fallback(st: np.ndarray, fb: np.ndarray, was: np.ndarray, starts: np.n
         fb["cmd"][new] = np.maximum(applied, start[:, None])
         fb["memory"][new] = fb["cmd"][new]
         fb["releasing"][new] = 0
-        fb["release_s"][new] = 0.0
-        fb["slides"][new] = 0
-        fb["released_steps"][new] = 0
+        w = out[new][:, OBS_INDEX[:4]] * OBS_SCALES[:4]
+        fb["u_prev"][new] = 0.5 * (w[:, 0::2] + w[:, 1::2])
+        fb["pair_prev"][new] = w[:, 0::2] - w[:, 1::2]
+        fb["v_ref"][new] = fb["u_prev"][new].max(axis=1)
 
 
 def blind_axles(st: np.ndarray, fb_cmd: np.ndarray) -> None:
