@@ -168,6 +168,34 @@ def test_the_pair_checks_measure_the_wheels_noise(noise):
     assert np.sqrt(s["wsig2"]) == pytest.approx(noise, rel=0.2)
 
 
+def _released_stream(P, s, wheels, torque, n, v=5.0):
+    out = []
+    for _ in range(n):
+        C.released_slow(s, P, _readings(wheels=wheels, torque=torque), 0, v, DT)
+        out.append((_why(s, 0), _why(s, 1)))
+    return out
+
+
+def test_a_released_axle_that_keeps_reading_slow_has_its_wheel_sensors_isolated():
+    """The train at 5 m/s, the other axle there too, axle 1 reading 0.5 m/s slow (past the
+    slide margin, 0.35 m/s) with no torque on it: after `released_slow_s` both its sensors
+    are faulty (a released axle spins up at once); one of them far below the other alone is
+    the faulty one. A braked axle reading slow slides: left alone; so is an axle beside
+    another that reads slow too (the reference is what lies)."""
+    P = _params()
+    n = int(round(P["released_slow_s"] / DT))
+    s = _state(tfb=1200.0)
+    res = _released_stream(P, s, (4.5, 4.5, 5.0, 5.0), (0.0, 0.0), n)
+    assert res[n - 2] == (None, None) and res[n - 1] == ("released-slow", "released-slow")
+    s = _state(tfb=1200.0)
+    res = _released_stream(P, s, (4.9, 4.0, 5.0, 5.0), (0.0, 0.0), n)
+    assert res[-1] == (None, "released-slow")
+    for wheels, torque in (((4.5, 4.5, 5.0, 5.0), (900.0, 0.0)), ((4.5, 4.5, 4.5, 4.5), (0.0, 0.0))):
+        s = _state(tfb=1200.0)
+        s["that"][0] = torque[0]
+        assert _released_stream(P, s, wheels, torque, 2 * n)[-1] == (None, None)
+
+
 def test_a_single_jump_of_one_wheel_is_rejected_and_counted_not_isolated():
     P, s = _params(), _state(time=0.5)
     healthy = _readings()

@@ -17,7 +17,7 @@ import numpy as np
 from envs.sensors import NSC
 
 from .layout import (ACCEL, R_ABOVE, R_BELOW, R_FROZEN, R_IDLE, R_INTERMITTENT, R_JUMP,
-                     R_NOECHO, R_NOISY, R_PAIR, R_RESIDUAL, R_ZERO, RADAR, TQ)
+                     R_NOECHO, R_NOISY, R_PAIR, R_RELEASED, R_RESIDUAL, R_ZERO, RADAR, TQ)
 
 
 @nb.njit(cache=True)
@@ -171,6 +171,38 @@ def wheel_pair(s, P, r: np.ndarray, i: int, v_pred: float, rho: float, dt: float
     if noisy_wheel(s, P, r, i, dt):
         return
     pair_verdict(s, P, r, i, v_pred, rho)
+
+
+@nb.njit(cache=True)
+def released_slow(s, P, r: np.ndarray, i: int, v_pred: float, dt: float) -> None:
+    """Axle i's two wheels read below the reference by a slide's margin while the axle has
+    little torque (modelled, and fed back where the feedback is healthy), with the radar
+    healthy and the other axle at the reference, for `released_slow_s`: a released axle rolls
+    (it spins up within a fraction of a second), so its wheel sensors are faulty: the slower
+    one where the two read apart by that margin, else both (a common cause drifting down)."""
+    iso = s.iso
+    k, p = 2 * i, 2 * i + 1
+    tq = s.that[i] if iso[TQ + i] > 0.0 else max(s.that[i], r[TQ + i])
+    margin = P.timer_slide_m_s + P.timer_slide_share * v_pred
+    w = s.rho * 0.5 * (r[k] + r[p])
+    # the other axle's fastest healthy wheel at the reference: the reference is not the one
+    # that lies (a radar reading high makes every axle look slow)
+    w_o = -1.0
+    for kk in (2 * (1 - i), 2 * (1 - i) + 1):
+        if iso[kk] == 0.0:
+            w_o = max(w_o, s.rho * r[kk])
+    if iso[k] == 0.0 and iso[p] == 0.0 and iso[RADAR] == 0.0 and v_pred > P.move_speed_m_s \
+            and tq < P.idle_share * s.tfb and v_pred - w > margin \
+            and w_o >= 0.0 and v_pred - w_o <= margin:
+        s.rel_t[i] += dt
+        if s.rel_t[i] >= P.released_slow_s - 1e-9:
+            if s.rho * abs(r[k] - r[p]) > margin:  # one wheel well below the other: that one
+                isolate(s, k if r[k] < r[p] else p, R_RELEASED)
+            else:  # the two alike: a common cause
+                isolate(s, k, R_RELEASED)
+                isolate(s, p, R_RELEASED)
+    else:
+        s.rel_t[i] = 0.0
 
 
 @nb.njit(cache=True)

@@ -20,9 +20,10 @@ from envs.sensors import NSC, SENSOR_CHANNELS, LayoutField, record_dtype, slot  
 
 #: why a channel was isolated (the code in a state's `why`, and the diagnostics' name)
 REASONS = ("", "frozen", "zero", "pair", "above-train", "no-echo", "jump", "below-wheels",
-           "residual", "above-idle-wheels", "intermittent", "noisy", "rolling-check")
+           "residual", "above-idle-wheels", "intermittent", "noisy", "rolling-check",
+           "released-slow")
 (R_NONE, R_FROZEN, R_ZERO, R_PAIR, R_ABOVE, R_NOECHO, R_JUMP, R_BELOW, R_RESIDUAL,
- R_IDLE, R_INTERMITTENT, R_NOISY, R_ROLLING) = range(13)
+ R_IDLE, R_INTERMITTENT, R_NOISY, R_ROLLING, R_RELEASED) = range(14)
 #: the channels the checks name (indices of SENSOR_CHANNELS: wheels 0-3, then these)
 W0, RADAR, ACCEL, TQ = 0, 4, 5, 6
 
@@ -48,6 +49,11 @@ SETTINGS: dict[str, tuple[float, str, str]] = {
     "pair_slip_share": (0.2, "1", "... the one farther from the other sensors' speed is "
                         "faulty, a reading below it counted only past this share of it (the "
                         "slip a braked axle may run at without a fault)"),
+    "released_slow_s": (1.5, "s", "an axle whose two wheels read below the reference by a "
+                        "slide's margin (timer_slide_m_s, timer_slide_share) while its torque, "
+                        "modelled and fed back, stays below idle_share of the fallback torque, "
+                        "for this long: both its wheel sensors are faulty (a released axle "
+                        "spins up within a fraction of a second)"),
     "pair_noise_m_s": (0.25, "m/s", "the RMS change of an axle's two readings' difference "
                        "(1 s mean) above this: the wheel whose own reading changes more is noisy"),
     "above_m_s": (0.3, "m/s", "a wheel faster than the reference speed by this ..."),
@@ -182,6 +188,8 @@ STATE_FIELDS: tuple[LayoutField, ...] = (
     LayoutField("prevphys", (NSC,), "channel unit", "the last sample's readings"),
     LayoutField("dvar", (2,), "(m/s)^2", "mean square change of each axle's reading difference"),
     LayoutField("wvar", (4,), "(m/s)^2", "mean square change of each wheel's reading"),
+    LayoutField("rel_t", (2,), "s", "how long each axle has read as sliding with little "
+                "torque"),
     LayoutField("wsig2", (), "(m/s)^2", "a wheel reading's noise variance, measured on the "
                 "healthy axles' reading differences (a 2 s mean; the datasheet's until "
                 "then, never above it)"),

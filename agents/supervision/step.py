@@ -69,6 +69,8 @@ def check_row(s, P, r: np.ndarray, obs: np.ndarray, out: np.ndarray) -> None:
     for i in range(2):
         C.wheel_pair(s, P, r, i, v_pred, rho, dt, reject)
     C.wheels_above(s, P, r, v_pred, rho)
+    for i in range(2):
+        C.released_slow(s, P, r, i, v_pred, dt)
     w_max, w_mean = R.wheel_stats(s, r, rho)
     # 3. the ground speed
     held = P.radar_period > dt + 1e-9 and r[RADAR] == s.prevphys[RADAR]
