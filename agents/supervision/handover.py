@@ -51,6 +51,9 @@ def begin_fallback(st: np.ndarray, fb: np.ndarray, was: np.ndarray, starts: np.n
         fb["cmd"][new] = np.maximum(applied, start[:, None])
         fb["memory"][new] = fb["cmd"][new]
         fb["releasing"][new] = 0
+        fb["release_s"][new] = 0.0
+        fb["slides"][new] = 0
+        fb["released_steps"][new] = 0
         w = out[new][:, OBS_INDEX[:4]] * OBS_SCALES[:4]
         fb["u_prev"][new] = 0.5 * (w[:, 0::2] + w[:, 1::2])
         fb["pair_prev"][new] = w[:, 0::2] - w[:, 1::2]
